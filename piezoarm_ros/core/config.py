@@ -1,0 +1,296 @@
+"""The YAML configuration and its schema.
+
+The schema is declared once, as frozen dataclasses whose fields carry their type, range and
+documentation (``field(metadata=...)``); :func:`load_config` validates a YAML file against it:
+unknown keys are rejected, every value is type- and range-checked, and a bad file gives one
+:class:`~piezoarm_ros.errors.ConfigError` line naming the file, the key, the value and what is
+allowed. ``piezoarm schema`` prints the schema. Units are SI and in the key names (REP-103).
+"""
+from __future__ import annotations
+
+import dataclasses
+import math
+import os
+import re
+import typing
+from dataclasses import dataclass, field
+from typing import Any
+
+import yaml
+
+from ..errors import ConfigError
+
+PAPER_ELEMENTS = range(1, 11)  # the paper's element numbers: 1-5 forearm, 6-10 up-arm
+
+
+def _f(doc: str, default: Any = dataclasses.MISSING, *, lo: float | None = None, hi: float | None = None,
+       lo_open: bool = False, choices: tuple[str, ...] | None = None) -> Any:
+    meta = {"doc": doc, "lo": lo, "hi": hi, "lo_open": lo_open, "choices": choices}
+    return field(default=default, metadata=meta)
+
+
+@dataclass(frozen=True, kw_only=True)
+class LinkConfig:
+    length_m: float = _f("link length", lo=0.0, lo_open=True)
+    angle_deg: float = _f("angle of the link to the world X axis, counter-clockwise", lo=-360.0, hi=360.0)
+
+
+@dataclass(frozen=True, kw_only=True)
+class ArmConfig:
+    upper_arm: LinkConfig = _f("the up-arm, shoulder to elbow (paper elements 6-10, nodes 1-6)")
+    forearm: LinkConfig = _f("the forearm, elbow to wrist (paper elements 1-5, nodes 6-11)")
+    refine: int = _f("sub-elements per paper element (1 = the paper's 5 elements per link)", 1, lo=1, hi=100)
+
+
+@dataclass(frozen=True, kw_only=True)
+class BeamConfig:
+    youngs_modulus_pa: float = _f("E_b, link material modulus", lo=0.0, lo_open=True)
+    density_kg_m3: float = _f("rho, link material density", lo=0.0, lo_open=True)
+    width_m: float = _f("b, width of the equivalent rectangular section", lo=0.0, lo_open=True)
+    thickness_m: float = _f("h_b, height of the equivalent rectangular section", lo=0.0, lo_open=True)
+    second_moment_m4: float = _f("I_b, second moment of area about the section's own centroid", lo=0.0, lo_open=True)
+
+
+@dataclass(frozen=True, kw_only=True)
+class PiezoConfig:
+    youngs_modulus_pa: float = _f("E_p, piezo layer modulus", lo=0.0, lo_open=True)
+    thickness_m: float = _f("h_p, piezo layer thickness", lo=0.0, lo_open=True)
+    charge_constant_m_per_v: float = _f("d, piezoelectric charge constant", lo=0.0, lo_open=True)
+    elements: tuple[int, ...] = _f("paper element numbers (1-10) carrying a patch, one input each, in this order")
+    density_kg_m3: float = _f("rho_p, layer density (the paper gives none: 0 leaves the link mass as printed)", 0.0, lo=0.0)
+    axial_force: bool = _f("also apply the layer's axial force N = E_p b d e (the paper ignores it)", False)
+
+
+@dataclass(frozen=True, kw_only=True)
+class JointConfig:
+    kx_n_per_m: float = _f("k_x, translational stiffness along X", lo=0.0)
+    ky_n_per_m: float = _f("k_y, translational stiffness along Y", lo=0.0)
+    ktheta_nm_per_rad: float = _f("k_theta, rotational stiffness (0 = free revolute joint)", lo=0.0)
+
+
+@dataclass(frozen=True, kw_only=True)
+class JointsConfig:
+    shoulder: JointConfig = _f("S, between the fixed ground (ABV2 wall) and node 1")
+    elbow: JointConfig = _f("E, between node 6 (up-arm) and node 6f (forearm)")
+    wrist: JointConfig = _f("W, between node 11 and the payload node W")
+
+
+@dataclass(frozen=True, kw_only=True)
+class PayloadConfig:
+    mass_kg: float = _f("end-effector payload mass point at the wrist (ABV1)", lo=0.0)
+    inertia_kg_m2: float = _f("payload rotary inertia about the wrist (the paper: a mass point, 0)", 0.0, lo=0.0)
+
+
+@dataclass(frozen=True, kw_only=True)
+class DampingConfig:
+    kind: str = _f("structural damping: none (the paper), rayleigh (C = alpha M + beta K) or modal (zeta on every mode)",
+                   "none", choices=("none", "rayleigh", "modal"))
+    alpha_per_s: float = _f("Rayleigh mass coefficient", 0.0, lo=0.0)
+    beta_s: float = _f("Rayleigh stiffness coefficient", 0.0, lo=0.0)
+    zeta: float = _f("modal damping ratio", 0.0, lo=0.0, hi=0.999)
+
+
+@dataclass(frozen=True, kw_only=True)
+class ControllerConfig:
+    weights: str = _f("Q: identity (the paper's Q = I) or energy (modal energy of the first `modes` modes)",
+                      choices=("identity", "energy"))
+    state_weight: float = _f("scale q of Q", lo=0.0, lo_open=True)
+    input_weight_per_v2: float = _f("R = r I, in 1/V^2 (the paper: 1)", lo=0.0, lo_open=True)
+    order: str = _f("full: Riccati on the whole FE model (the paper); modal: on the first `modes` modes, "
+                    "fed back through a modal filter", choices=("full", "modal"))
+    modes: int = _f("number of modes weighted (energy) or kept (modal)", 6, lo=1, hi=10000)
+    design: str = _f("continuous: CARE (the paper, Eq. 7); discrete: DARE for the pair sampled at dt_s with "
+                     "zero-order hold", choices=("continuous", "discrete"))
+    voltage_limit_v: float = _f("largest |voltage| a patch is driven with", lo=0.0, lo_open=True)
+    dt_s: float = _f("controller sampling period", 0.001, lo=0.0, hi=1.0, lo_open=True)
+
+
+@dataclass(frozen=True, kw_only=True)
+class SimulationConfig:
+    initial_deformation: str = _f("paper_text (nodes 7,9,11: +0.01 m X, +0.1 m Y; 8,10 opposite), slides "
+                                  "(0.01 m in X and Y) or none", choices=("paper_text", "slides", "none"))
+    dt_s: float = _f("integration step (Eq. 8)", 0.001, lo=0.0, hi=1.0, lo_open=True)
+    duration_s: float = _f("simulated time", 20.0, lo=0.0, hi=1.0e5, lo_open=True)
+
+
+@dataclass(frozen=True, kw_only=True)
+class Config:
+    arm: ArmConfig = _f("geometry")
+    beam: BeamConfig = _f("the links' material and equivalent section")
+    piezo: PiezoConfig = _f("the bonded piezo layers")
+    joints: JointsConfig = _f("the revolute joints (Eq. 5)")
+    payload: PayloadConfig = _f("the end-effector payload")
+    controller: ControllerConfig = _f("the LQR controller (Eq. 7)")
+    simulation: SimulationConfig = _f("the simulated run")
+    damping: DampingConfig = _f("structural damping", DampingConfig())
+    source: str = field(default="<memory>", compare=False, metadata={"internal": True})
+
+
+class _Loader(yaml.SafeLoader):
+    """SafeLoader that also reads ``1e8`` (no dot) as a float, as YAML 1.2 does."""
+
+
+_Loader.add_implicit_resolver(
+    "tag:yaml.org,2002:float",
+    re.compile(r"^[-+]?(?:[0-9][0-9_]*)(?:\.[0-9_]*)?[eE][-+]?[0-9]+$"),
+    list("-+0123456789"),
+)
+
+
+def _allowed(meta: dict[str, Any], tp: Any) -> str:
+    if meta.get("choices"):
+        return "one of " + ", ".join(meta["choices"])
+    kind = {float: "a number", int: "an integer", bool: "true or false", str: "a string"}.get(tp, str(tp))
+    lo, hi = meta.get("lo"), meta.get("hi")
+    if lo is not None and hi is not None:
+        return f"{kind} in {'(' if meta.get('lo_open') else '['}{lo:g}, {hi:g}]"
+    if lo is not None:
+        return f"{kind} {'>' if meta.get('lo_open') else '>='} {lo:g}"
+    return kind
+
+
+def _check_scalar(value: Any, tp: Any, meta: dict[str, Any], key: str) -> Any:
+    def bad(reason: str = "") -> ConfigError:
+        return ConfigError(f"{key}: {value!r} is not allowed{reason} (allowed: {_allowed(meta, tp)})")
+
+    if tp is bool:
+        if not isinstance(value, bool):
+            raise bad()
+        return value
+    if tp is str:
+        if not isinstance(value, str) or (meta.get("choices") and value not in meta["choices"]):
+            raise bad()
+        return value
+    if isinstance(value, bool) or not isinstance(value, (int, float)):
+        raise bad()
+    if tp is int and not isinstance(value, int):
+        raise bad()
+    if tp is float:
+        value = float(value)
+        if not math.isfinite(value):
+            raise bad()
+    lo, hi = meta.get("lo"), meta.get("hi")
+    if lo is not None and (value < lo or (meta.get("lo_open") and value == lo)):
+        raise bad()
+    if hi is not None and value > hi:
+        raise bad()
+    return value
+
+
+def _build(cls: type, data: Any, prefix: str) -> Any:
+    where = prefix or "the top level"
+    if not isinstance(data, dict):
+        raise ConfigError(f"{where}: expected a mapping of keys, got {type(data).__name__} {data!r}")
+    hints = typing.get_type_hints(cls)
+    fields = {f.name: f for f in dataclasses.fields(cls) if not f.metadata.get("internal")}
+    unknown = sorted(set(map(str, data)) - set(fields))
+    if unknown:
+        raise ConfigError(f"{prefix + '.' if prefix else ''}{unknown[0]}: unknown key (allowed here: {', '.join(fields)})")
+    kwargs = {}
+    for name, f in fields.items():
+        key = f"{prefix}.{name}" if prefix else name
+        if name not in data:
+            if f.default is dataclasses.MISSING:
+                raise ConfigError(f"{key}: missing (allowed: {_describe(hints[name], f.metadata)}: {f.metadata['doc']})")
+            continue
+        tp = hints[name]
+        value = data[name]
+        if dataclasses.is_dataclass(tp):
+            kwargs[name] = _build(tp, value, key)
+        elif typing.get_origin(tp) is tuple:
+            item = typing.get_args(tp)[0]
+            if not isinstance(value, list):
+                raise ConfigError(f"{key}: {value!r} is not allowed (allowed: a list of {_allowed({}, item)}s)")
+            kwargs[name] = tuple(_check_scalar(v, item, {}, f"{key}[{i}]") for i, v in enumerate(value))
+        else:
+            kwargs[name] = _check_scalar(value, tp, f.metadata, key)
+    return cls(**kwargs)
+
+
+def _describe(tp: Any, meta: dict[str, Any]) -> str:
+    if dataclasses.is_dataclass(tp):
+        return "a mapping"
+    if typing.get_origin(tp) is tuple:
+        return "a list"
+    return _allowed(meta, tp)
+
+
+def _cross_check(cfg: Config) -> None:
+    els = cfg.piezo.elements
+    for i, e in enumerate(els):
+        if e not in PAPER_ELEMENTS:
+            raise ConfigError(f"piezo.elements[{i}]: element {e} does not exist (allowed: the paper's elements 1-10)")
+    if len(set(els)) != len(els):
+        raise ConfigError(f"piezo.elements: {list(els)} names an element twice (allowed: each element once)")
+    if cfg.damping.kind == "rayleigh" and cfg.damping.alpha_per_s == 0 and cfg.damping.beta_s == 0:
+        raise ConfigError("damping: kind rayleigh with alpha_per_s = beta_s = 0 (allowed: set one of them > 0, or kind none)")
+    if cfg.damping.kind == "modal" and cfg.damping.zeta == 0:
+        raise ConfigError("damping.zeta: 0 with kind modal (allowed: zeta > 0, or kind none)")
+
+
+def config_from_dict(data: Any, source: str = "<memory>") -> Config:
+    """Validate a mapping (as read from YAML) into a :class:`Config`; :class:`ConfigError` if bad."""
+    try:
+        cfg = _build(Config, data, "")
+        _cross_check(cfg)
+    except ConfigError as exc:
+        raise ConfigError(f"{source}: {exc}") from None
+    return dataclasses.replace(cfg, source=source)
+
+
+def load_config(path: str | os.PathLike) -> Config:
+    """Read and validate a YAML configuration file; one-line :class:`ConfigError` if it is bad."""
+    path = os.fspath(path)
+    try:
+        with open(path, encoding="utf-8") as fh:
+            data = yaml.load(fh, Loader=_Loader)  # noqa: S506 -- a SafeLoader subclass
+    except FileNotFoundError:
+        raise ConfigError(f"{path}: no such configuration file") from None
+    except (OSError, UnicodeDecodeError) as exc:
+        raise ConfigError(f"{path}: cannot read the configuration ({exc.__class__.__name__}: {exc})") from None
+    except yaml.YAMLError as exc:
+        mark = getattr(exc, "problem_mark", None)
+        where = f" at line {mark.line + 1}, column {mark.column + 1}" if mark else ""
+        problem = getattr(exc, "problem", None) or str(exc).splitlines()[0]
+        raise ConfigError(f"{path}: not valid YAML{where}: {problem}") from None
+    return config_from_dict(data, source=path)
+
+
+def replace(cfg: Config, **changes: Any) -> Config:
+    """A copy of ``cfg`` with dotted keys changed, e.g. ``replace(cfg, **{"controller.modes": 4})``,
+    validated like a file."""
+    data = to_dict(cfg)
+    for dotted, value in changes.items():
+        node = data
+        *head, last = dotted.split(".")
+        for part in head:
+            node = node[part]
+        node[last] = list(value) if isinstance(value, tuple) else value
+    return config_from_dict(data, source=cfg.source)
+
+
+def to_dict(cfg: Any) -> dict[str, Any]:
+    """The configuration as plain YAML-ready data (lists for tuples), without internal fields."""
+    out = {}
+    for f in dataclasses.fields(cfg):
+        if f.metadata.get("internal"):
+            continue
+        v = getattr(cfg, f.name)
+        out[f.name] = to_dict(v) if dataclasses.is_dataclass(v) else (list(v) if isinstance(v, tuple) else v)
+    return out
+
+
+def schema_text(cls: type = Config, prefix: str = "") -> str:
+    """The documented schema, one line per key: ``key: allowed -- doc [default]``."""
+    lines = []
+    hints = typing.get_type_hints(cls)
+    for f in dataclasses.fields(cls):
+        if f.metadata.get("internal"):
+            continue
+        key = f"{prefix}{f.name}"
+        tp = hints[f.name]
+        default = "" if f.default is dataclasses.MISSING or dataclasses.is_dataclass(f.default) else f" [default {f.default!r}]"
+        lines.append(f"{key}: {_describe(tp, f.metadata)} -- {f.metadata['doc']}{default}")
+        if dataclasses.is_dataclass(tp):
+            lines.append(schema_text(tp, key + "."))
+    return "\n".join(lines)

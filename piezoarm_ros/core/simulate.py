@@ -1,0 +1,144 @@
+"""Closed-loop simulation in the core (no ROS), in the two forms of the issue.
+
+- :func:`simulate_sampled` -- what the ROS stack does: at step ``k`` the controller reads
+  ``X_k`` and answers ``u_k = clip(-K X_k, ±limit)``; the plant holds ``u_k`` over the step,
+  ``X_{k+1} = Φ X_k + Γ0 u_k`` (Eq. 8, zero-order hold). ``design=None`` is the uncontrolled run.
+- :func:`simulate_continuous` -- the paper's continuous closed loop ``Ẋ = Ā X`` (Eq. 9), stepped
+  exactly by ``e^{ĀΔt}``; ``u = -K X`` is not clipped (reported, with its peak).
+
+The state layout is :meth:`~.arm.Arm.state_labels`: the active DOFs ``q`` in node order
+(paper labels, e.g. ``node 7 u``), then their rates.
+"""
+from __future__ import annotations
+
+import math
+from dataclasses import dataclass
+
+import numpy as np
+import scipy.linalg as sla
+
+from .lqr import LqrDesign, closed_loop_matrix
+from .model import Model
+
+
+@dataclass(frozen=True)
+class Run:
+    """A simulated run sampled at ``t`` (s): states ``X`` (N+1 x 2n), voltages ``U`` (N+1 x m;
+    ``U[k]`` is the command answering ``X[k]``), tip states (N+1 x 6: x, y, theta, vx, vy, omega)."""
+
+    t: np.ndarray
+    X: np.ndarray
+    U: np.ndarray
+    tip: np.ndarray
+    tip_rest: np.ndarray  # the undeformed tip state (the offset)
+    label: str
+
+    @property
+    def tip_displacement(self) -> np.ndarray:
+        """End-effector displacement from the undeformed position, X and Y (m), N+1 x 2."""
+        return self.tip[:, :2] - self.tip_rest[:2]
+
+
+def _steps(model: Model, duration: float | None, dt: float | None) -> tuple[int, float]:
+    sim = model.config.simulation
+    dt = sim.dt_s if dt is None else dt
+    duration = sim.duration_s if duration is None else duration
+    return int(round(duration / dt)), dt
+
+
+def _finish(model: Model, t: np.ndarray, xs: np.ndarray, us: np.ndarray, label: str) -> Run:
+    c, off = model.arm.tip_output()
+    return Run(t, xs, us, xs @ c.T + off, off, label)
+
+
+def simulate_sampled(
+    model: Model, design: LqrDesign | None, x0: np.ndarray | None = None,
+    duration: float | None = None, dt: float | None = None,
+) -> Run:
+    """The sampled loop (zero-order hold) every ``dt``; ``design=None`` gives zero volts."""
+    n_steps, dt = _steps(model, duration, dt)
+    disc = model.discrete(dt)
+    x = model.arm.initial_state() if x0 is None else np.asarray(x0, dtype=float)
+    n, m = x.size, model.n_patches
+    xs = np.empty((n_steps + 1, n))
+    us = np.zeros((n_steps + 1, m))
+    xs[0] = x
+    phi, gam = disc.Phi, disc.Gamma0
+    if design is None:
+        for k in range(n_steps):
+            xs[k + 1] = phi @ xs[k]
+    else:
+        neg_k, lim = -design.K, design.voltage_limit
+        for k in range(n_steps):
+            u = neg_k @ xs[k]
+            np.clip(u, -lim, lim, out=u)
+            us[k] = u
+            xs[k + 1] = phi @ xs[k] + gam @ u
+        us[n_steps] = design.voltages(xs[n_steps])
+    t = np.arange(n_steps + 1) * dt
+    return _finish(model, t, xs, us, "controlled" if design else "uncontrolled")
+
+
+def simulate_continuous(
+    model: Model, design: LqrDesign, x0: np.ndarray | None = None,
+    duration: float | None = None, dt: float | None = None,
+) -> Run:
+    """The paper's closed loop ``Ẋ = Ā X`` (Eq. 9) stepped exactly by ``e^{ĀΔt}``; ``u = -K X``."""
+    n_steps, dt = _steps(model, duration, dt)
+    a_bar = closed_loop_matrix(model.ss.A, model.ss.B, design.K)
+    step = sla.expm(a_bar * dt)
+    x = model.arm.initial_state() if x0 is None else np.asarray(x0, dtype=float)
+    xs = np.empty((n_steps + 1, x.size))
+    xs[0] = x
+    for k in range(n_steps):
+        xs[k + 1] = step @ xs[k]
+    t = np.arange(n_steps + 1) * dt
+    return _finish(model, t, xs, -(xs @ design.K.T), "continuous (Eq. 9)")
+
+
+@dataclass(frozen=True)
+class Summary:
+    """Tip RMS and peak displacement (m) in X and Y, and the voltages (V) of one run."""
+
+    label: str
+    rms_x: float
+    rms_y: float
+    peak_x: float
+    peak_y: float
+    peak_v: float
+    rms_v: float
+
+    def as_dict(self) -> dict[str, float | str]:
+        return dict(self.__dict__)
+
+
+def summarize(run: Run) -> Summary:
+    d = run.tip_displacement
+    rms = np.sqrt(np.mean(d**2, axis=0))
+    peak = np.max(np.abs(d), axis=0)
+    return Summary(
+        run.label, float(rms[0]), float(rms[1]), float(peak[0]), float(peak[1]),
+        float(np.max(np.abs(run.U))) if run.U.size else 0.0,
+        float(np.sqrt(np.mean(run.U**2))) if run.U.size else 0.0,
+    )
+
+
+def summary_table(summaries: list[Summary], baseline: Summary | None = None) -> str:
+    """A plain-text table; with ``baseline`` the controlled/uncontrolled ratios too."""
+    head = f"{'run':<22}{'RMS X [m]':>12}{'RMS Y [m]':>12}{'peak X [m]':>12}{'peak Y [m]':>12}{'peak |V|':>10}{'RMS V':>9}"
+    lines = [head, "-" * len(head)]
+    for s in summaries:
+        lines.append(f"{s.label:<22}{s.rms_x:>12.4e}{s.rms_y:>12.4e}{s.peak_x:>12.4e}{s.peak_y:>12.4e}"
+                     f"{s.peak_v:>10.1f}{s.rms_v:>9.1f}")
+    if baseline is not None:
+        for s in summaries:
+            if s is baseline:
+                continue
+            r = [_ratio(a, b) for a, b in ((s.rms_x, baseline.rms_x), (s.rms_y, baseline.rms_y),
+                                          (s.peak_x, baseline.peak_x), (s.peak_y, baseline.peak_y))]
+            lines.append(f"{'ratio ' + s.label[:16]:<22}" + "".join(f"{v:>12.3f}" for v in r))
+    return "\n".join(lines)
+
+
+def _ratio(a: float, b: float) -> float:
+    return a / b if b > 0 else math.nan
