@@ -31,6 +31,9 @@ setup(
     entry_points={
         "console_scripts": [
             "piezoarm = piezoarm_ros.cli:main",
+            "plant = piezoarm_ros.nodes.plant:main",
+            "controller = piezoarm_ros.nodes.controller:main",
+            "recorder = piezoarm_ros.nodes.recorder:main",
         ],
     },
 )

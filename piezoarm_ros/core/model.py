@@ -55,7 +55,7 @@ def build_model(cfg: Config) -> Model:
     """Assemble, reduce and analyse the configured testbed."""
     arm = build_arm(cfg)
     sysm = arm.system
-    modes = modal_analysis(sysm.M, sysm.K)
+    modes = modal_analysis(sysm.M, sysm.K, lambda phi: arm.structure.strain_energy(sysm.T @ phi))
     c = damping_matrix(sysm.M, sysm.K, modes, cfg.damping)
     n_p = len(arm.patch_elements)
     patch_names = arm.structure.patch_names

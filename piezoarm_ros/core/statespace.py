@@ -6,6 +6,7 @@ The state is ``X = [q, q̇]`` over the active DOFs of a :class:`~.structure.Redu
 """
 from __future__ import annotations
 
+from collections.abc import Callable
 from dataclasses import dataclass
 
 import numpy as np
@@ -28,13 +29,25 @@ class Modes:
         return self.omega / (2 * np.pi)
 
 
-def modal_analysis(M: np.ndarray, K: np.ndarray) -> Modes:
-    """Solve ``K φ = ω² M φ``; rigid-body modes (``ω² ≈ 0``) get ``ω = 0``."""
+def modal_analysis(
+    M: np.ndarray, K: np.ndarray, stiffness_form: Callable[[np.ndarray], np.ndarray] | None = None
+) -> Modes:
+    """Solve ``K φ = ω² M φ``; rigid-body modes (``ω² ≈ 0``) get ``ω = 0``.
+
+    ``stiffness_form(Φ)``, if given, returns ``φᵀ K φ`` of each column computed without
+    cancellation (:meth:`~.structure.Structure.strain_energy`); each ``ω²`` is then the
+    Rayleigh quotient ``φᵀKφ / φᵀMφ`` of its eigenvector, which is accurate to second order in
+    the eigenvector's error: the soft modes keep ~1e-12 relative precision next to kHz joint
+    modes (the eigensolver alone gives ~1e-8).
+    """
     w2, phi = sla.eigh(K, M)
     scale = max(float(np.abs(w2).max()), 1.0)
-    w2 = np.where(np.abs(w2) < 1e-12 * scale, 0.0, w2)
-    if np.any(w2 < 0):
+    rigid = np.abs(w2) < 1e-12 * scale
+    if np.any(w2[~rigid] < 0):
         raise ModelError(f"the stiffness matrix is not positive semi-definite (eigenvalue {w2.min():.3g})")
+    if stiffness_form is not None:
+        w2 = stiffness_form(phi) / np.einsum("ij,ij->j", phi, M @ phi)
+    w2 = np.where(rigid, 0.0, w2)
     return Modes(np.sqrt(w2), phi)
 
 

@@ -148,6 +148,32 @@ class Structure:
             loads[self.dof(jt.j, "theta"), col] += 1.0
         return loads
 
+    def strain_energy(self, q: np.ndarray) -> np.ndarray:
+        """Twice the strain energy, ``qᵀ K q``, of displacement fields ``q`` (``ndof`` or
+        ``ndof x k``), summed element by element in *difference form*.
+
+        Each element contributes ``EA/l Δ_x² + (2EI/l)(2β_i² + 2β_iβ_j + 2β_j²)`` with the axial
+        stretch ``Δ_x`` and the end rotations ``β = θ - (chord rotation)``; each joint
+        ``k_x Δu² + k_y Δv² + k_θ Δθ²``. Rigid-body motion gives exactly zero and nothing
+        cancels, so this keeps full relative precision for the soft modes, where ``qᵀ K q``
+        formed with the stiff joint springs loses digits.
+        """
+        q = np.asarray(q, dtype=float)
+        u, v, th = q[0::3], q[1::3], q[2::3]
+        total = np.zeros(q.shape[1:])
+        for e in self.elements:
+            length, angle = self.element_geometry(e)
+            c, s = np.cos(angle), np.sin(angle)
+            du, dv = u[e.j] - u[e.i], v[e.j] - v[e.i]
+            stretch = c * du + s * dv
+            chord = (-s * du + c * dv) / length
+            bi, bj = th[e.i] - chord, th[e.j] - chord
+            total = total + e.section.ea / length * stretch**2 + (4 * e.section.ei / length) * (bi**2 + bi * bj + bj**2)
+        for jt in self.joints:
+            total = total + (jt.kx * (u[jt.j] - u[jt.i]) ** 2 + jt.ky * (v[jt.j] - v[jt.i]) ** 2
+                             + jt.ktheta * (th[jt.j] - th[jt.i]) ** 2)
+        return total
+
     def dof_labels(self) -> list[str]:
         """``'node <label> <u|v|theta>'`` for every global DOF."""
         return [f"node {nd.label} {name}" for nd in self.nodes for name in DOF_NAMES]
@@ -216,14 +242,10 @@ def reduce_system(
     if condensed.size:
         kss = K[np.ix_(condensed, condensed)]
         ksa = K[np.ix_(condensed, active)]
-        try:
-            lu = sla.lu_factor(kss, check_finite=True)
-            if np.linalg.cond(kss) > 1e13:
-                raise np.linalg.LinAlgError
-        except (np.linalg.LinAlgError, ValueError, sla.LinAlgWarning):
+        if not np.linalg.cond(kss) < 1e13:
             names = ", ".join(labels[i] for i in condensed)
-            raise ModelError(f"the massless DOFs ({names}) form a mechanism: give them mass or a spring") from None
-        g = -sla.lu_solve(lu, ksa)
+            raise ModelError(f"the massless DOFs ({names}) form a mechanism: give them mass or a spring")
+        g = -np.linalg.solve(kss, ksa)
         t[condensed] = g
         kaa = kaa + K[np.ix_(active, condensed)] @ g
     maa = M[np.ix_(active, active)]

@@ -1,0 +1,98 @@
+"""Subcommands on the model core alone (no ROS): ``modes``, ``schema``, ``simulate``.
+
+``piezoarm simulate`` is the core's own closed-loop simulation of a configuration: an
+uncontrolled and a controlled run (the sampled loop the ROS stack reproduces) and, with
+``--continuous``, the paper's Eq. 9 loop, with the summary table.
+"""
+from __future__ import annotations
+
+import argparse
+import json
+
+import numpy as np
+
+from ..core.arm import link_mass
+from ..core.config import load_config, schema_text
+from ..core.lqr import closed_loop_matrix, damping_ratios, design_lqr
+from ..core.model import Model, build_model
+from ..core.simulate import simulate_continuous, simulate_sampled, summarize, summary_table
+
+PRINTED_I_P = 0.224e-6  # m^4, Appendix B
+PRINTED_LINK_MASS = 37.089  # kg, Appendix B
+
+
+def register(sub: argparse._SubParsersAction) -> None:
+    p = sub.add_parser("modes", help="section properties and natural frequencies of a configuration")
+    p.add_argument("--config", required=True, help="model YAML (e.g. config/testbed.yaml)")
+    p.add_argument("-n", "--count", type=int, default=10, help="how many modes to list (default 10)")
+    p.add_argument("--plot", metavar="FILE.png", help="draw the first mode shapes on the arm's geometry")
+    p.add_argument("--plot-modes", type=int, default=4, help="how many mode shapes to draw (default 4)")
+    p.set_defaults(func=cmd_modes)
+
+    p = sub.add_parser("schema", help="print the configuration schema: every key, its range and meaning")
+    p.set_defaults(func=lambda args: print(schema_text()) or 0)
+
+    p = sub.add_parser("simulate", help="the core's closed-loop simulation (no ROS) with its summary")
+    p.add_argument("--config", required=True, help="model YAML")
+    p.add_argument("--duration", type=float, help="simulated time in s (default: the configuration's)")
+    p.add_argument("--continuous", action="store_true", help="also run the paper's continuous loop (Eq. 9)")
+    p.add_argument("--json", action="store_true", help="print the summaries as JSON")
+    p.set_defaults(func=cmd_simulate)
+
+
+def section_report(model: Model) -> str:
+    arm = model.arm
+    comp, bare = arm.composite, arm.bare
+    lines = [
+        f"configuration: {model.config.source}",
+        f"neutral axis D (Eq. 2):          {comp.neutral_axis:.6e} m from the bare face",
+        f"EI composite (Eq. 3):            {comp.ei:.6e} N m^2   (bare link: {bare.ei:.6e} N m^2)",
+        f"I_p about D:                     {comp.i_p:.6e} m^4   (printed: {PRINTED_I_P:.3e} m^4, "
+        f"{100 * (comp.i_p / PRINTED_I_P - 1):+.2f}%)",
+        f"I_b about D:                     {comp.i_b:.6e} m^4",
+        f"c_p (Eq. 4):                     {comp.c_p:.6e} N m/V",
+        f"link mass:                       {link_mass(arm):.4f} kg   (printed: {PRINTED_LINK_MASS} kg)",
+        f"active DOFs:                     {arm.n_dof}  (states: {model.n_states}; "
+        f"removed: {len(arm.system.removed)}, condensed: {len(arm.system.condensed)})",
+    ]
+    return "\n".join(lines)
+
+
+def cmd_modes(args: argparse.Namespace) -> int:
+    model = build_model(load_config(args.config))
+    print(section_report(model))
+    f = model.modes.frequencies_hz
+    count = max(1, min(args.count, f.size))
+    print(f"\nfirst {count} natural frequencies:")
+    for i in range(count):
+        print(f"  mode {i + 1:3d}: {f[i]:14.6f} Hz")
+    if args.plot:
+        from .plotting import plot_mode_shapes
+
+        plot_mode_shapes(model, args.plot, args.plot_modes)
+        print(f"\nmode shapes written to {args.plot}")
+    return 0
+
+
+def cmd_simulate(args: argparse.Namespace) -> int:
+    model = build_model(load_config(args.config))
+    design = design_lqr(model)
+    unc = simulate_sampled(model, None, duration=args.duration)
+    ctl = simulate_sampled(model, design, duration=args.duration)
+    runs = [summarize(unc), summarize(ctl)]
+    if args.continuous:
+        runs.append(summarize(simulate_continuous(model, design, duration=args.duration)))
+    if args.json:
+        print(json.dumps([s.as_dict() for s in runs], indent=2))
+        return 0
+    freq, zeta = damping_ratios(np.linalg.eigvals(closed_loop_matrix(model.ss.A, model.ss.B, design.K)))
+    c = model.config.controller
+    print(f"LQR: {c.order} order, {c.design}, weights {c.weights} (q = {c.state_weight:g}, "
+          f"r = {c.input_weight_per_v2:g} 1/V^2, modes = {c.modes}), designed in {design.seconds * 1e3:.1f} ms, "
+          f"relative Riccati residual {design.residual:.1e}, voltage limit {design.voltage_limit:g} V")
+    print("closed-loop damping of the first modes: " + ", ".join(
+        f"{fr:.4g} Hz: {100 * z:.3g}%" for fr, z in list(zip(freq, zeta))[:6]))
+    print(f"simulated {unc.t[-1]:g} s at dt = {unc.t[1] - unc.t[0]:g} s, initial deformation "
+          f"{model.config.simulation.initial_deformation}\n")
+    print(summary_table(runs, runs[0]))
+    return 0
