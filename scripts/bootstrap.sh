@@ -11,6 +11,14 @@ want=$(cat "$root"/requirements/*.txt "$root/setup.py" | sha256sum | cut -d' ' -
 if [ -f "$stamp" ] && [ "$(cat "$stamp")" = "$want" ]; then
   exit 0
 fi
+# OpenSeesPy (the tests' independent FE code) links Debian's reference BLAS/LAPACK.
+if ! ldconfig -p 2>/dev/null | grep -q 'libblas.so.3' || ! ldconfig -p 2>/dev/null | grep -q 'liblapack.so.3'; then
+  if [ "$(id -u)" = 0 ] && command -v apt-get >/dev/null; then
+    apt-get update -qq && DEBIAN_FRONTEND=noninteractive apt-get install -y -qq libblas3 liblapack3 >/dev/null
+  else
+    echo "bootstrap: libblas3 and liblapack3 are missing (apt-get install libblas3 liblapack3); the OpenSees cross-check will fail" >&2
+  fi
+fi
 if [ ! -x "$venv/bin/python" ]; then
   "$python" -m venv "$venv"
 fi

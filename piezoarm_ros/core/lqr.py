@@ -75,7 +75,7 @@ def weights(model: Model, ctrl: ControllerConfig) -> tuple[np.ndarray, np.ndarra
         q = np.zeros((2 * n, 2 * n))
         q[:n, :n] = mphi @ np.diag(model.modes.omega[:nm] ** 2) @ mphi.T
         q[n:, n:] = mphi @ mphi.T
-        q *= ctrl.state_weight
+        q = 0.5 * ctrl.state_weight * (q + q.T)
     return q, ctrl.input_weight_per_v2 * np.eye(model.n_patches)
 
 
@@ -98,6 +98,24 @@ def _reachability_hint(model: Model, nm: int) -> str:
     i = int(np.argmin(b / max(b.max(), 1e-300)))
     return (f"mode {i + 1} ({model.modes.frequencies_hz[i]:.4g} Hz) is the least reachable from the patches "
             f"(modal input {b[i] / max(b.max(), 1e-300):.2e} of the largest)")
+
+
+UNREACHABLE = 1e-8  # relative modal input below which a mode counts as not reachable
+
+
+def _refuse_unreachable_undamped_modes(model: Model, nm: int) -> None:
+    """No stabilizing Riccati solution exists when an undamped design mode has no modal input
+    (e.g. a rigid rotation the internal patch moments cannot change): say so plainly."""
+    phi = model.modes.shapes[:, :nm]
+    b = np.linalg.norm(phi.T @ model.arm.system.F[:, : model.n_patches], axis=1)
+    rel = b / max(b.max(), 1e-300)
+    modal_c = np.einsum("ij,ij->j", phi, model.C @ phi)
+    for i in np.flatnonzero((rel < UNREACHABLE) & (modal_c <= 0)):
+        raise DesignError(
+            f"LQR design impossible: mode {i + 1} ({model.modes.frequencies_hz[i]:.4g} Hz) is undamped and not "
+            f"reachable from the patches (modal input {rel[i]:.1e} of the largest); likely cause: a free joint "
+            f"(k_theta = 0) makes a rigid-body mode the patches' internal moments cannot move; give the joint "
+            f"stiffness, add damping, or design on fewer modes (controller.order: modal)")
 
 
 def care(A: np.ndarray, B: np.ndarray, Q: np.ndarray, R: np.ndarray) -> tuple[np.ndarray, np.ndarray, float]:
@@ -130,31 +148,50 @@ def dare(Phi: np.ndarray, G: np.ndarray, Q: np.ndarray, R: np.ndarray) -> tuple[
     return p, k, _relative_residual(res, Phi.T @ p @ Phi, p, (Phi.T @ p @ G) @ k, Q)
 
 
+@dataclass(frozen=True)
+class DesignSystem:
+    """The pair the Riccati equation is solved for: ``ż = A z + B u`` with weights ``Q, R``;
+    ``z = F X`` (``F`` the modal filter, or None for the full state ``z = X``)."""
+
+    A: np.ndarray
+    B: np.ndarray
+    Q: np.ndarray
+    R: np.ndarray
+    F: np.ndarray | None
+
+
+def design_system(model: Model, ctrl: ControllerConfig) -> DesignSystem:
+    """The design pair of a controller configuration (full state, or the first N modes)."""
+    q_phys, r = weights(model, ctrl)
+    if ctrl.order == "full":
+        return DesignSystem(model.ss.A, model.ss.B, q_phys, r, None)
+    n = model.arm.n_dof
+    nm = _mode_count(model, ctrl)
+    phi = model.modes.shapes[:, :nm]
+    psi = np.zeros((2 * n, 2 * nm))
+    psi[:n, :nm] = phi
+    psi[n:, nm:] = phi
+    a = np.block([
+        [np.zeros((nm, nm)), np.eye(nm)],
+        [-np.diag(model.modes.omega[:nm] ** 2), -phi.T @ model.C @ phi],
+    ])
+    b = np.vstack([np.zeros((nm, model.n_patches)), phi.T @ model.arm.system.F[:, : model.n_patches]])
+    filt = np.zeros((2 * nm, 2 * n))
+    phi_m = phi.T @ model.arm.system.M
+    filt[:nm, :n] = phi_m
+    filt[nm:, n:] = phi_m
+    q = psi.T @ q_phys @ psi
+    return DesignSystem(a, b, 0.5 * (q + q.T), r, filt)
+
+
 def design_lqr(model: Model, ctrl: ControllerConfig | None = None) -> LqrDesign:
     """Design the configured LQR gain for the patch voltages; :class:`DesignError` if it fails."""
     ctrl = ctrl or model.config.controller
     t0 = time.perf_counter()
-    q_phys, r = weights(model, ctrl)
-    n = model.arm.n_dof
-    if ctrl.order == "modal":
-        nm = _mode_count(model, ctrl)
-        phi = model.modes.shapes[:, :nm]
-        psi = np.zeros((2 * n, 2 * nm))
-        psi[:n, :nm] = phi
-        psi[n:, nm:] = phi
-        a = np.block([
-            [np.zeros((nm, nm)), np.eye(nm)],
-            [-np.diag(model.modes.omega[:nm] ** 2), -phi.T @ model.C @ phi],
-        ])
-        b = np.vstack([np.zeros((nm, model.n_patches)), phi.T @ model.arm.system.F[:, : model.n_patches]])
-        q = psi.T @ q_phys @ psi
-        filt = np.zeros((2 * nm, 2 * n))
-        phi_m = phi.T @ model.arm.system.M
-        filt[:nm, :n] = phi_m
-        filt[nm:, n:] = phi_m
-    else:
-        nm = n
-        a, b, q, filt = model.ss.A, model.ss.B, q_phys, None
+    ds = design_system(model, ctrl)
+    a, b, q, r, filt = ds.A, ds.B, ds.Q, ds.R, ds.F
+    nm = model.arm.n_dof if filt is None else filt.shape[0] // 2
+    _refuse_unreachable_undamped_modes(model, nm)
     hint = _reachability_hint(model, nm)
     try:
         if ctrl.design == "continuous":
