@@ -150,8 +150,10 @@ def _allowed(meta: dict[str, Any], tp: Any) -> str:
 
 
 def _check_scalar(value: Any, tp: Any, meta: dict[str, Any], key: str) -> Any:
-    def bad(reason: str = "") -> ConfigError:
-        return ConfigError(f"{key}: {value!r} is not allowed{reason} (allowed: {_allowed(meta, tp)})")
+    raw = value
+
+    def bad() -> ConfigError:
+        return ConfigError(f"{key}: {raw!r} is not allowed (allowed: {_allowed(meta, tp)})")
 
     if tp is bool:
         if not isinstance(value, bool):
@@ -200,7 +202,8 @@ def _build(cls: type, data: Any, prefix: str) -> Any:
         elif typing.get_origin(tp) is tuple:
             item = typing.get_args(tp)[0]
             if not isinstance(value, list):
-                raise ConfigError(f"{key}: {value!r} is not allowed (allowed: a list of {_allowed({}, item)}s)")
+                kind = {int: "integers", float: "numbers", str: "strings"}[item]
+                raise ConfigError(f"{key}: {value!r} is not allowed (allowed: a list of {kind})")
             kwargs[name] = tuple(_check_scalar(v, item, {}, f"{key}[{i}]") for i, v in enumerate(value))
         else:
             kwargs[name] = _check_scalar(value, tp, f.metadata, key)

@@ -55,26 +55,41 @@ def simulate_sampled(
     model: Model, design: LqrDesign | None, x0: np.ndarray | None = None,
     duration: float | None = None, dt: float | None = None,
 ) -> Run:
-    """The sampled loop (zero-order hold) every ``dt``; ``design=None`` gives zero volts."""
+    """The sampled loop (zero-order hold) every ``dt``; ``design=None`` gives zero volts.
+
+    One matrix-vector product a step: ``[X_{k+1}; u_k] = [[Φ - Γ0 K], [-K]] X_k``, written in
+    place into the recorded arrays; only when ``u_k`` leaves ``±limit`` is the clipped command
+    applied as the correction ``X_{k+1} += Γ0 (clip(u_k) - u_k)``. This equals
+    ``Φ X_k + Γ0 clip(-K X_k)`` to rounding (~1e-13 relative after 20 000 steps).
+    """
     n_steps, dt = _steps(model, duration, dt)
     disc = model.discrete(dt)
     x = model.arm.initial_state() if x0 is None else np.asarray(x0, dtype=float)
     n, m = x.size, model.n_patches
-    xs = np.empty((n_steps + 1, n))
+    k_gain = np.zeros((m, n)) if design is None else design.K
+    lim = math.inf if design is None else design.voltage_limit
+    step = np.vstack([disc.Phi - disc.Gamma0 @ k_gain, -k_gain])
+    # row k + 1 of `rec` holds [X_{k+1}, u_k]; the views are made once, outside the loop
+    rec = np.zeros((n_steps + 1, n + m))
+    rec[0, :n] = x
+    rows = list(rec)
+    states = [r[:n] for r in rows]
+    commands = [r[n:] for r in rows]
+    gam = disc.Gamma0
+    for k in range(n_steps):
+        np.matmul(step, states[k], out=rows[k + 1])
+        u = commands[k + 1]
+        if design is not None:
+            ul = u.tolist()
+            if max(ul) > lim or min(ul) < -lim:
+                clipped = np.clip(u, -lim, lim)
+                states[k + 1] += gam @ (clipped - u)
+                u[:] = clipped
+    xs = rec[:, :n]
     us = np.zeros((n_steps + 1, m))
-    xs[0] = x
-    phi, gam = disc.Phi, disc.Gamma0
-    if design is None:
-        for k in range(n_steps):
-            xs[k + 1] = phi @ xs[k]
-    else:
-        neg_k, lim = -design.K, design.voltage_limit
-        for k in range(n_steps):
-            u = neg_k @ xs[k]
-            np.clip(u, -lim, lim, out=u)
-            us[k] = u
-            xs[k + 1] = phi @ xs[k] + gam @ u
-        us[n_steps] = design.voltages(xs[n_steps])
+    us[:-1] = rec[1:, n:]
+    if design is not None:
+        us[-1] = design.voltages(xs[-1])
     t = np.arange(n_steps + 1) * dt
     return _finish(model, t, xs, us, "controlled" if design else "uncontrolled")
 

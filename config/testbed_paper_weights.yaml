@@ -1,0 +1,57 @@
+# The NASA testbed as in testbed.yaml, with the paper's own controller weights (Q = I, R = I).
+# Only the controller section differs; see testbed.yaml for every source and assumption.
+arm:
+  upper_arm:
+    length_m: 2.74        # "each of these arms ... 2.74 m long" (Appendix B)
+    angle_deg: 60.0       # "the up-arm (elements 6 through 10) formed a 60 deg angle with the global X-axis"
+  forearm:
+    length_m: 2.74        # Appendix B
+    # "the forearm (elements 1 through 5) formed a 30 deg angle with the horizontal".
+    # ASSUMPTION: +30 (measured in the same sense as the up-arm's 60 deg). Figure 3, which would
+    # settle the sign, is missing from the text; -30 is the other reading.
+    angle_deg: 30.0
+  refine: 1               # "each link was divided into five frame elements"
+beam:
+  youngs_modulus_pa: 7.6e8   # "E_b = 7.6 x 10^8 N/m^2" as printed (real aluminium: ~70 GPa, see testbed_realistic.yaml)
+  density_kg_m3: 2840.0      # "rho = 2840 kg/m^3"
+  width_m: 0.076             # equivalent rectangle "width b = 0.076 m"
+  thickness_m: 0.0627        # equivalent rectangle "height h = 0.0627 m"
+  second_moment_m4: 1.562e-6 # "I_b = 0.1562 x 10^-5 m^4"
+piezo:
+  youngs_modulus_pa: 6.3e8        # "E_p = 6.3 x 10^8 N/m^2" as printed (real PZT: ~63 GPa)
+  thickness_m: 0.003              # "h_p = 0.003 m"
+  charge_constant_m_per_v: 5.3e-10  # "d = 5.3 x 10^-10 m/v"
+  elements: [2, 4, 6, 8, 10]      # "bonded on one side of the frame elements 2, 4, 6, 8, and 10"
+  density_kg_m3: 0.0              # not given; 0 keeps the printed link mass (37.089 kg)
+  axial_force: false              # the paper ignores the layer's axial force E_p b d e
+joints:
+  # ASSUMPTION (the paper names k_x, k_y, k_theta but gives no values): the translational
+  # springs stand for the joints' compatibility condition, so they are taken stiff, 1e8 N/m,
+  # 15x the axial stiffness EA/l of one element (6.6e6 N/m): the links, not the joints, carry
+  # the flexibility. The shoulder and elbow are "independently driven by individual actuators"
+  # whose servo holds the joint: k_theta = 1e4 N m/rad, 23x a link's EI/L (433 N m/rad).
+  shoulder: {kx_n_per_m: 1.0e8, ky_n_per_m: 1.0e8, ktheta_nm_per_rad: 1.0e4}
+  elbow: {kx_n_per_m: 1.0e8, ky_n_per_m: 1.0e8, ktheta_nm_per_rad: 1.0e4}
+  # The wrist is "supported by air bearings" and undriven: free in rotation.
+  wrist: {kx_n_per_m: 1.0e8, ky_n_per_m: 1.0e8, ktheta_nm_per_rad: 0.0}
+payload:
+  mass_kg: 2156.4          # ABV1, "a mass of 2156.4 kg", "a mass point at the wrist joint"
+  inertia_kg_m2: 0.0       # a mass point (Appendix B)
+damping:
+  kind: none               # "ignoring any inherent passive damping effects"
+controller:
+  # The paper's weights: "both weighting function matrices, [Q] and [S] were set equal to the
+  # identity matrix" (Appendix B), the continuous Riccati equation (Eq. 7) on the full model.
+  # Measured: they add a damping ratio of ~1e-6 to the first modes, nothing visible.
+  weights: identity
+  state_weight: 1.0
+  input_weight_per_v2: 1.0
+  order: full
+  modes: 6                  # unused with identity weights on the full model
+  design: continuous
+  voltage_limit_v: 1000.0   # ASSUMPTION, see testbed.yaml
+  dt_s: 0.001
+simulation:
+  initial_deformation: paper_text   # nodes 7, 9, 11: +0.01 m X, +0.1 m Y; 8, 10 opposite (the slides: 0.01 m both)
+  dt_s: 0.001
+  duration_s: 20.0
