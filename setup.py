@@ -34,6 +34,7 @@ setup(
             "plant = piezoarm_ros.nodes.plant:main",
             "controller = piezoarm_ros.nodes.controller:main",
             "recorder = piezoarm_ros.nodes.recorder:main",
+            "replay = piezoarm_ros.nodes.replay:main",
         ],
     },
 )

@@ -128,13 +128,21 @@ class Summary:
 
 
 def summarize(run: Run) -> Summary:
-    d = run.tip_displacement
+    """The :class:`Summary` of a simulated run."""
+    return summarize_arrays(run.label, run.tip_displacement, run.U)
+
+
+def summarize_arrays(label: str, displacement: np.ndarray, voltages: np.ndarray) -> Summary:
+    """The :class:`Summary` of sampled data: tip displacement from rest (N x 2: X, Y in m) and
+    patch voltages (N x m, V; may be empty). Tools that read bags use this too."""
+    d = np.asarray(displacement, dtype=float)
+    u = np.asarray(voltages, dtype=float)
     rms = np.sqrt(np.mean(d**2, axis=0))
     peak = np.max(np.abs(d), axis=0)
     return Summary(
-        run.label, float(rms[0]), float(rms[1]), float(peak[0]), float(peak[1]),
-        float(np.max(np.abs(run.U))) if run.U.size else 0.0,
-        float(np.sqrt(np.mean(run.U**2))) if run.U.size else 0.0,
+        label, float(rms[0]), float(rms[1]), float(peak[0]), float(peak[1]),
+        float(np.max(np.abs(u))) if u.size else 0.0,
+        float(np.sqrt(np.mean(u**2))) if u.size else 0.0,
     )
 
 
