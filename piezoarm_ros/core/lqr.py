@@ -118,15 +118,20 @@ def _refuse_unreachable_undamped_modes(model: Model, nm: int) -> None:
             f"stiffness, add damping, or design on fewer modes (controller.order: modal)")
 
 
-def care(A: np.ndarray, B: np.ndarray, Q: np.ndarray, R: np.ndarray) -> tuple[np.ndarray, np.ndarray, float]:
-    """Solve the CARE; return ``(P, K = R⁻¹ Bᵀ P, relative residual)``. Raises :class:`DesignError`."""
+def _riccati(solver, name: str, *args: np.ndarray) -> np.ndarray:
+    """Run a scipy Riccati solver; any failure or ill-conditioning warning is a DesignError."""
     with warnings.catch_warnings():
         warnings.simplefilter("error", sla.LinAlgWarning)
         try:
-            p = sla.solve_continuous_are(A, B, Q, R)
+            p = solver(*args)
         except (np.linalg.LinAlgError, ValueError, sla.LinAlgWarning) as exc:
-            raise DesignError(f"continuous Riccati equation failed ({exc})") from None
-    p = 0.5 * (p + p.T)
+            raise DesignError(f"{name} Riccati equation failed ({exc})") from None
+    return 0.5 * (p + p.T)
+
+
+def care(A: np.ndarray, B: np.ndarray, Q: np.ndarray, R: np.ndarray) -> tuple[np.ndarray, np.ndarray, float]:
+    """Solve the CARE; return ``(P, K = R⁻¹ Bᵀ P, relative residual)``. Raises :class:`DesignError`."""
+    p = _riccati(sla.solve_continuous_are, "continuous", A, B, Q, R)
     k = np.linalg.solve(R, B.T @ p)
     pb = p @ B
     res = A.T @ p + p @ A - pb @ k + Q
@@ -135,17 +140,12 @@ def care(A: np.ndarray, B: np.ndarray, Q: np.ndarray, R: np.ndarray) -> tuple[np
 
 def dare(Phi: np.ndarray, G: np.ndarray, Q: np.ndarray, R: np.ndarray) -> tuple[np.ndarray, np.ndarray, float]:
     """Solve the DARE; return ``(P, K = (R + Gᵀ P G)⁻¹ Gᵀ P Φ, relative residual)``."""
-    with warnings.catch_warnings():
-        warnings.simplefilter("error", sla.LinAlgWarning)
-        try:
-            p = sla.solve_discrete_are(Phi, G, Q, R)
-        except (np.linalg.LinAlgError, ValueError, sla.LinAlgWarning) as exc:
-            raise DesignError(f"discrete Riccati equation failed ({exc})") from None
-    p = 0.5 * (p + p.T)
+    p = _riccati(sla.solve_discrete_are, "discrete", Phi, G, Q, R)
     gp = G.T @ p
     k = np.linalg.solve(R + gp @ G, gp @ Phi)
-    res = Phi.T @ p @ Phi - p - (Phi.T @ p @ G) @ k + Q
-    return p, k, _relative_residual(res, Phi.T @ p @ Phi, p, (Phi.T @ p @ G) @ k, Q)
+    ptg_k = (Phi.T @ p @ G) @ k
+    res = Phi.T @ p @ Phi - p - ptg_k + Q
+    return p, k, _relative_residual(res, Phi.T @ p @ Phi, p, ptg_k, Q)
 
 
 @dataclass(frozen=True)
