@@ -17,6 +17,7 @@ from .errors import PiezoarmError
 SUBCOMMAND_MODULES = (
     "piezoarm_ros.tools.core_commands",
     "piezoarm_ros.tools.bag_commands",
+    "piezoarm_ros.launch",
 )
 
 

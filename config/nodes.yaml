@@ -1,0 +1,33 @@
+# ROS parameters of the piezoarm_ros nodes (``--params-file config/nodes.yaml``). The model
+# itself (geometry, materials, controller weights, dt) is the YAML named by the `config`
+# parameter, e.g. ``-p config:=config/testbed.yaml``. The `/**/` wildcard matches the nodes in
+# any namespace (default /piezoarm). `piezoarm sim` passes this file, then its own -p overrides.
+/**/plant:
+  ros__parameters:
+    mode: lockstep              # lockstep | realtime
+    duration_s: 0.0             # simulated s after which the plant exits 0 (0 = forever)
+    command_timeout_s: 0.0      # 0 = the mode's default: 0.05 s realtime (watchdog), 5 s lockstep
+    wait_for_recorder: false    # `piezoarm sim` sets true: no message is lost to the bag
+    startup_timeout_s: 0.0      # s to wait for the peers (0 = forever)
+    settle_s: 0.3               # s the peers must have been matched before step 0
+    clock_every: 1              # lockstep: /clock every N steps
+    qos_depth: 1000             # realtime: KEEP_LAST depth of the published streams
+    diagnostics_period_s: 1.0
+    busy_wait_s: 0.0002         # realtime: wait actively the last 0.2 ms before each tick
+/**/controller:
+  ros__parameters:
+    mode: lockstep
+    control_enabled: true       # false: zero volts (the uncontrolled baseline); settable at run time
+    log_modes: 6
+    qos_depth: 1000
+    diagnostics_period_s: 1.0
+/**/recorder:
+  ros__parameters:
+    output: ""                  # bag directory (required), e.g. -p output:=runs/demo
+    # topics: [state, piezo_voltages]   # only these (relative to the namespace); unset = discover
+    #                                    # every topic under the namespace, /clock and /diagnostics
+    scan_period_s: 0.25
+    flush_period_s: 1.0
+    drain_s: 0.3                # on SIGINT/SIGTERM take messages until none came for this long...
+    drain_limit_s: 1.0          # ... but at most this long
+    batch_period_s: 0.005       # take the arrived messages in batches every 5 ms (0 = one by one)

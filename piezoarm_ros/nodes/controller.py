@@ -1,0 +1,143 @@
+"""``controller``: the LQR state feedback ``u = clip(-K X, ±voltage_limit_v)`` (Eq. 7).
+
+Builds the same model as the plant from the same configuration, designs the gain at start-up
+(:func:`piezoarm_ros.core.lqr.design_lqr`; the design time and the closed-loop frequency and
+damping ratio of the first modes are logged), subscribes to ``state`` and answers every state
+with one ``piezo_voltages`` command (V, one per patch in the order of ``piezo.elements``,
+``dim[0]`` labelled with the patch names) carrying the state's step tag. The arithmetic is that
+of :func:`piezoarm_ros.core.simulate.simulate_sampled` (``-K @ x``, then ``np.clip``), so a
+lockstep run reproduces the core to rounding.
+
+``control_enabled`` (may be changed while running, e.g. ``ros2 param set``) false answers
+zeros: the uncontrolled baseline on the same stack. A state of the wrong length or with
+NaN/infinity is rejected (counted, rate-limited warning) and not answered.
+
+In ``lockstep`` mode the controller reads every state (KEEP_ALL); in ``realtime`` it keeps only
+the newest one (KEEP_LAST 1), so it never works on stale states.
+"""
+from __future__ import annotations
+
+from dataclasses import dataclass
+
+import numpy as np
+from diagnostic_msgs.msg import DiagnosticArray, DiagnosticStatus
+from rcl_interfaces.msg import SetParametersResult
+from rclpy.context import Context
+from rclpy.parameter import Parameter
+from std_msgs.msg import Float64MultiArray
+
+from ..core.lqr import damping_ratios, design_lqr
+from .common import (
+    DEFAULT_NAMESPACE, DIAGNOSTICS_QOS, DIAGNOSTICS_TOPIC, MODES, STATE_LABEL, STATE_TOPIC, VOLTAGE_TOPIC,
+    ArrayWire, FaultCounter, PiezoNode, aligned, aligned_empty, as_doubles, check_vector, declare_params,
+    diagnostic_status, float_array, load_model, param, run_node, set_step, stream_qos,
+)
+from ..errors import MessageError
+
+
+@dataclass(frozen=True)
+class ControllerParams:
+    """Parameters of the controller node (``control_enabled`` may change at run time)."""
+
+    config: str = param("path of the model configuration YAML (the plant's)", "")
+    mode: str = param("lockstep: answer every state; realtime: answer the newest state", "lockstep", choices=MODES)
+    control_enabled: bool = param("false: answer zero volts (the uncontrolled baseline)", True, dynamic=True)
+    log_modes: int = param("how many closed-loop modes to log after the design", 6, lo=0, hi=1000)
+    qos_depth: int = param("realtime: KEEP_LAST depth of piezo_voltages (messages)", 1000, lo=1)
+    diagnostics_period_s: float = param("wall period of /diagnostics (s)", 1.0, lo=0.01)
+
+
+class Controller(PiezoNode):
+    """The sampled LQR controller (see the module docstring)."""
+
+    def __init__(self, *, context: Context | None = None, namespace: str = DEFAULT_NAMESPACE,
+                 parameter_overrides: list[Parameter] | None = None) -> None:
+        super().__init__("controller", namespace=namespace, context=context, parameter_overrides=parameter_overrides)
+        p = self.params = declare_params(self, ControllerParams)
+        cfg, model = load_model(p.config)
+        self.design = design = design_lqr(model)
+        self.control_enabled = p.control_enabled
+        # operands in 64-byte-aligned buffers: identical bytes on every run (common.aligned_empty)
+        self._neg_k = aligned(-design.K)
+        self._lim = design.voltage_limit
+        self._n = model.n_states
+        self._xbuf, self._ubuf = aligned_empty(model.n_states), aligned_empty(model.n_patches)
+        self._zero = np.zeros(model.n_patches)
+        self.answered = 0
+        self.faults = FaultCounter(self.get_logger())
+        self._label = ",".join(model.ss.input_names)
+        # states come in and commands go out as CDR bytes of fixed layouts (common.ArrayWire)
+        self._wire_state = ArrayWire(STATE_LABEL, model.n_states)
+        self._wire_cmd = ArrayWire(self._label, model.n_patches)
+        self._pub = self.create_publisher(Float64MultiArray, VOLTAGE_TOPIC, stream_qos(p.mode, depth=p.qos_depth))
+        self._sub = self.create_subscription(
+            Float64MultiArray, STATE_TOPIC, self._on_state,
+            stream_qos(p.mode, depth=p.qos_depth, subscriber_newest=p.mode == "realtime"), raw=True)
+        self._pub_diag = self.create_publisher(DiagnosticArray, DIAGNOSTICS_TOPIC, DIAGNOSTICS_QOS)
+        self.create_timer(p.diagnostics_period_s, self._publish_diagnostics)
+        self.add_on_set_parameters_callback(self._on_parameters)
+        freq, zeta = damping_ratios(design.poles, design.dt if design.design == "discrete" else None)
+        modes = ", ".join(f"{f:.4g} Hz zeta {z:.3g}" for f, z in zip(freq[: p.log_modes], zeta[: p.log_modes]))
+        self.get_logger().info(
+            f"LQR designed in {design.seconds * 1e3:.1f} ms ({design.order}, {design.design}, "
+            f"{cfg.controller.modes} modes, limit {self._lim:g} V); closed loop: {modes}; "
+            f"control {'on' if self.control_enabled else 'OFF (zero volts)'}, mode {p.mode}")
+
+    def _on_parameters(self, params: list[Parameter]) -> SetParametersResult:
+        for prm in params:
+            if prm.name == "control_enabled":
+                if prm.type_ != Parameter.Type.BOOL:
+                    return SetParametersResult(successful=False, reason="control_enabled must be true or false")
+                self.control_enabled = bool(prm.value)
+                self.get_logger().info(f"control {'on' if self.control_enabled else 'OFF: zero volts'}")
+        return SetParametersResult(successful=True)
+
+    def _on_state(self, data: bytes) -> None:
+        """Answer one serialized state with ``clip(-K x)`` (zeros when control is off)."""
+        try:
+            tag, x = self._wire_state.decode(data)
+        except MessageError as exc:
+            self.faults.report("rejected_undecodable", f"state rejected: {exc}: not answered")
+            return
+        fault = check_vector(x, self._n)
+        if fault is not None:
+            self.faults.report(f"rejected_{fault}", f"state rejected ({x.size} values, expected {self._n} finite "
+                               f"ones): not answered")
+            return
+        if self.control_enabled:
+            np.copyto(self._xbuf, x)
+            u = np.matmul(self._neg_k, self._xbuf, out=self._ubuf)
+            np.clip(u, -self._lim, self._lim, out=u)
+        else:
+            u = self._zero
+        if tag is not None:
+            self.publish_waiting(self._pub, self._wire_cmd.encode(tag, u))
+        else:  # an untagged state (a third-party publisher): an untagged answer
+            msg = float_array(self._label, u.size)
+            msg.data = as_doubles(u)
+            set_step(msg, None)
+            self.publish_waiting(self._pub, msg)
+        self.answered += 1
+
+    def on_stop_requested(self, executor: object) -> None:
+        """A last ``/diagnostics`` with the final counts (the recorder is stopped after us)."""
+        self._publish_diagnostics()
+
+    def _publish_diagnostics(self) -> None:
+        msg = DiagnosticArray()
+        msg.header.stamp = self.get_clock().now().to_msg()
+        msg.status = [diagnostic_status(
+            f"{self.get_fully_qualified_name()}: controller", DiagnosticStatus.OK,
+            "control on" if self.control_enabled else "control off (zero volts)",
+            {"states_answered": self.answered, "states_rejected": self.faults.total(),
+             "control_enabled": self.control_enabled, "voltage_limit_v": self._lim})]
+        self.publish_waiting(self._pub_diag, msg, give_up_s=1.0)
+
+
+def main(args: list[str] | None = None) -> int:
+    """Console script ``controller``."""
+    return run_node("controller", lambda ctx: Controller(context=ctx), args)
+
+
+if __name__ == "__main__":
+    raise SystemExit(main())

@@ -1,0 +1,416 @@
+"""``plant``: the testbed model stepped exactly (Eq. 8, zero-order hold) every ``dt``.
+
+Topics (namespace ``/piezoarm`` by default; ``-r __ns:=/other`` moves them):
+
+=================  =============================  =================================================
+``state``          std_msgs/Float64MultiArray     ``X_k = [q, q̇]`` (2n values, m, rad, m/s, rad/s);
+                                                  ``dim[0] = ("X=[q,qdot]", 2n, 2n)``, the entries in
+                                                  the order of ``model.arm.state_labels()``
+``tip_state``      std_msgs/Float64MultiArray     end-effector (node 11) ``[x, y, theta, vx, vy,
+                                                  omega]``, world frame, absolute, SI;
+                                                  ``dim[0] = ("x,y,theta,vx,vy,omega", 6, 6)``
+``joint_states``   sensor_msgs/JointState         ``shoulder, elbow, wrist``: position = configured
+                                                  angle + elastic rotation across the joint (rad),
+                                                  velocity (rad/s), effort = the joint spring's
+                                                  moment (N·m); ``header.stamp`` = simulation time,
+                                                  ``frame_id = "world"`` (the planar frame the
+                                                  shoulder angle is measured in)
+``/clock``         rosgraph_msgs/Clock            simulation time ``k dt``
+``/diagnostics``   diagnostic_msgs/DiagnosticArray about every ``diagnostics_period_s`` of wall time
+``piezo_voltages`` std_msgs/Float64MultiArray     subscribed: one voltage per patch (V), in the
+                                                  order of ``piezo.elements``
+=================  =============================  =================================================
+
+The three Float64MultiArray topics carry the step tag ``dim[1] = ("step=0000000042", 1, 1)``
+(:mod:`piezoarm_ros.nodes.common`). Messages go out and come in as CDR bytes of fixed layouts
+(``common.ArrayWire`` and friends), identical to what rclpy would serialize.
+
+Commands: a wrong length, NaN or infinity is rejected, counted and warned about (at most once a
+second per fault); values beyond ``controller.voltage_limit_v`` are clamped and counted.
+
+**lockstep** (default). Before step 0 the plant waits until the controller subscribes to
+``state`` and publishes on ``piezo_voltages`` (and, with ``wait_for_recorder``, until a recorder
+subscribes to every topic), for ``settle_s`` more. Then, for ``k = 0, 1, ..., N``
+(``N = round(duration_s / dt)``): publish ``X_k`` on ``state``, ``tip_state``, ``joint_states``
+and ``/clock`` (sim time ``k dt``), wait for the one command tagged ``step=k``, and (for
+``k < N``) step ``X_{k+1} = Φ X_k + Γ0 u_k``. So a run holds ``N + 1`` messages on each of the
+four topics, states and commands for ``k = 0..N``, exactly the ``X``, ``U`` and ``tip`` of
+:func:`piezoarm_ros.core.simulate.simulate_sampled`. Strict alternation over RELIABLE KEEP_ALL
+QoS means one command in flight at a time; the tag makes it checkable: a command tagged with
+another step (a stale or repeated answer, a second controller) is rejected and counted, never
+applied, so no step is lost, doubled or answered twice. If no answer comes within
+``command_timeout_s`` the plant gives up with a message naming the step (exit 1).
+
+**realtime**. Ticks on a fixed wall-clock schedule ``t0 + (j + 1) dt`` (the spin loop sleeps
+until ``busy_wait_s`` before a tick, then waits actively; a late tick is not skipped, the
+schedule catches up). At tick ``j`` the plant steps with the newest command it holds and
+publishes ``X_j``. When the controller answers every state before the next tick this is the
+lockstep run; an answer that arrives when a newer state is out (its tag is older than the last
+published step) is counted late. Watchdog: no command for ``command_timeout_s`` -> zero volts and
+WARN in ``/diagnostics`` until commands come back. ``/diagnostics`` carries the tick timing
+(lateness, period) and the round trip plant -> controller -> plant (from the step tags).
+"""
+from __future__ import annotations
+
+import math
+import time
+from dataclasses import dataclass
+
+import numpy as np
+from diagnostic_msgs.msg import DiagnosticArray, DiagnosticStatus
+from rclpy.context import Context
+from rclpy.parameter import Parameter
+from rosgraph_msgs.msg import Clock
+from sensor_msgs.msg import JointState
+from std_msgs.msg import Float64MultiArray
+
+from ..core.arm import JOINT_NAMES
+from ..errors import MessageError
+from .common import (
+    CLOCK_TOPIC, DEFAULT_NAMESPACE, DIAGNOSTICS_QOS, DIAGNOSTICS_TOPIC, JOINT_TOPIC, MODES, STATE_LABEL,
+    STATE_TOPIC, TIP_LABEL, TIP_TOPIC, VOLTAGE_TOPIC, ArrayWire, ClockWire, FaultCounter, Histogram,
+    JointStateWire, PiezoNode, aligned, aligned_empty, check_vector, declare_params, diagnostic_status, load_model,
+    param, run_node, set_timer_slack, stamp, stream_qos,
+)
+
+DEFAULT_TIMEOUT_S = {"lockstep": 5.0, "realtime": 0.05}
+ON_TIME_US = 500.0
+RING = 4096  # publish times kept for round-trip matching (steps)
+JOINT_FRAME = "world"
+
+
+@dataclass(frozen=True)
+class PlantParams:
+    """Parameters of the plant node (all read-only)."""
+
+    config: str = param("path of the model configuration YAML (e.g. config/testbed.yaml)", "")
+    mode: str = param("lockstep: wait for the command answering each step; realtime: wall-clock timer at 1/dt",
+                      "lockstep", choices=MODES)
+    duration_s: float = param("simulated time after which the plant stops and exits 0 (s; 0 = run forever)",
+                              0.0, lo=0.0)
+    command_timeout_s: float = param("realtime: zero volts when no command came for this long (watchdog); "
+                                     "lockstep: give up when a step's answer takes longer (s; 0 = the mode's "
+                                     "default, 0.05 realtime, 5 lockstep)", 0.0, lo=0.0)
+    wait_for_recorder: bool = param("before step 0 also wait until a recorder subscribes to every topic", False)
+    startup_timeout_s: float = param("give up (exit 1) when the peers have not appeared within this wall time "
+                                     "(s; 0 = wait forever)", 0.0, lo=0.0)
+    settle_s: float = param("wall time the peers must have been matched before step 0, so that every DDS "
+                            "endpoint has matched both ways (s)", 0.3, lo=0.0)
+    clock_every: int = param("lockstep: publish /clock every N steps (realtime: every step)", 1, lo=1)
+    qos_depth: int = param("realtime: KEEP_LAST depth of the published streams (messages)", 1000, lo=1)
+    diagnostics_period_s: float = param("wall period of /diagnostics (s)", 1.0, lo=0.01)
+    busy_wait_s: float = param("realtime: wait the last this much before each tick actively (s): ticks "
+                               "on time at the price of CPU; 0 = sleep only", 0.0002, lo=0.0, hi=0.01)
+
+
+class Plant(PiezoNode):
+    """The simulated testbed (see the module docstring for topics and protocol)."""
+
+    def __init__(self, *, context: Context | None = None, namespace: str = DEFAULT_NAMESPACE,
+                 parameter_overrides: list[Parameter] | None = None) -> None:
+        super().__init__("plant", namespace=namespace, context=context, parameter_overrides=parameter_overrides)
+        p = self.params = declare_params(self, PlantParams)
+        cfg, model = load_model(p.config)
+        self.model = model
+        self.dt = cfg.simulation.dt_s
+        self.dt_ns = int(round(self.dt * 1e9))
+        self.limit = cfg.controller.voltage_limit_v
+        self.n_steps: int | None = int(round(p.duration_s / self.dt)) if p.duration_s > 0 else None
+        self.timeout = p.command_timeout_s or DEFAULT_TIMEOUT_S[p.mode]
+        disc = model.discrete(self.dt)
+        # every matrix-vector operand in 64-byte-aligned buffers: identical bytes on every run
+        self._phi, self._gam = aligned(disc.Phi), aligned(disc.Gamma0)
+        c_tip, self._tip_off = model.arm.tip_output()
+        c_j, self._j_off, self._j_k = model.arm.joint_output()
+        self._c_tip, self._c_j = aligned(c_tip), aligned(c_j)
+        n, m = model.n_states, model.n_patches
+        self.x = aligned(model.arm.initial_state())
+        self._ubuf, self._t1, self._t2 = aligned_empty(m), aligned_empty(n), aligned_empty(n)
+        self._tip, self._jv = aligned_empty(6), aligned_empty(6)
+        self.k = 0
+        self._zero = np.zeros(m)
+        self._u = self._zero
+
+        stream = stream_qos(p.mode, depth=p.qos_depth)
+        self._pub_state = self.create_publisher(Float64MultiArray, STATE_TOPIC, stream)
+        self._pub_tip = self.create_publisher(Float64MultiArray, TIP_TOPIC, stream)
+        self._pub_joint = self.create_publisher(JointState, JOINT_TOPIC, stream)
+        self._pub_clock = self.create_publisher(Clock, CLOCK_TOPIC, stream)
+        self._pub_diag = self.create_publisher(DiagnosticArray, DIAGNOSTICS_TOPIC, DIAGNOSTICS_QOS)
+        self._sub_cmd = self.create_subscription(
+            Float64MultiArray, VOLTAGE_TOPIC, self._on_command,
+            stream_qos(p.mode, depth=p.qos_depth, subscriber_newest=p.mode == "realtime"), raw=True)
+        self._voltage_topic = self._sub_cmd.topic_name
+        # messages go out and come in as CDR bytes of fixed layouts (common.ArrayWire)
+        self._wire_state = ArrayWire(STATE_LABEL, n)
+        self._wire_tip = ArrayWire(TIP_LABEL, 6)
+        self._wire_joint = JointStateWire(JOINT_NAMES, JOINT_FRAME)
+        self._wire_clock = ClockWire()
+        self._wire_cmd = ArrayWire(",".join(model.ss.input_names), m)
+
+        self.faults = FaultCounter(self.get_logger())
+        self.accepted = 0
+        self.clamped = 0
+        self.late = 0
+        self.overruns = 0
+        self.watchdog_fired = False
+        self.watchdog_trips = 0
+        self.running = False
+        self.finished = False
+        self._awaiting = False
+        self._sent_at = 0.0
+        self._last_cmd_at = 0.0
+        self._ready_since: float | None = None
+        self._run_started = math.nan
+        self.wall_s = math.nan
+        self._started_waiting = time.monotonic()
+        self._pub_times = np.full(RING, math.nan)
+        self._t0 = 0.0
+        self._last_tick = math.nan
+        self._ticks = 0
+        self.period_us = Histogram()
+        self.lateness_us = Histogram()
+        self.rtt_us = Histogram()
+        self._next_due = math.nan
+        self.busy_wait_s = p.busy_wait_s if p.mode == "realtime" else 0.0
+        self._ready_timer = self.create_timer(0.02, self._check_ready)
+        self._watch_timer = self.create_timer(0.1, self._check_lockstep_timeout) if p.mode == "lockstep" else None
+        self.create_timer(p.diagnostics_period_s, self._publish_diagnostics)
+        self.get_logger().info(
+            f"plant: {cfg.source}, {model.n_states} states, {m} patches, dt {self.dt * 1e3:g} ms, mode {p.mode}, "
+            + (f"{self.n_steps} steps ({p.duration_s:g} s)" if self.n_steps is not None else "no end")
+            + f"; waiting for the controller{' and the recorder' if p.wait_for_recorder else ''}")
+
+    # ------------------------------------------------------------------ start-up
+
+    def _peers_ready(self) -> bool:
+        """The controller (and, if asked, the recorder) are matched on every topic."""
+        ctrl = self._sub_cmd.get_publisher_count() >= 1
+        if not self.params.wait_for_recorder:
+            return ctrl and self._pub_state.get_subscription_count() >= 1
+        return (ctrl and self._pub_state.get_subscription_count() >= 2
+                and all(pub.get_subscription_count() >= 1
+                        for pub in (self._pub_tip, self._pub_joint, self._pub_clock, self._pub_diag))
+                and self.count_subscribers(self._voltage_topic) >= 2)
+
+    def _check_ready(self) -> None:
+        now = time.monotonic()
+        if not self._peers_ready():
+            self._ready_since = None
+            limit = self.params.startup_timeout_s
+            if limit and now - self._started_waiting > limit:
+                self.finish(1, f"no controller{' or recorder' if self.params.wait_for_recorder else ''} "
+                               f"appeared within startup_timeout_s = {limit:g} s")
+            return
+        if self._ready_since is None:
+            self._ready_since = now
+        if now - self._ready_since < self.params.settle_s:
+            return
+        self._ready_timer.cancel()
+        self.running = True
+        self._run_started = time.perf_counter()
+        self._last_cmd_at = time.monotonic()
+        self.get_logger().info("peers matched: running")
+        if self.params.mode == "lockstep":
+            self._publish_step()
+        else:
+            set_timer_slack(1e-6)
+            self._t0 = time.perf_counter()
+            self._next_due = self._t0 + self.dt
+
+    def deadline(self) -> float | None:
+        """Realtime: when the next tick is due (``perf_counter`` s); the spin loop calls
+        :meth:`on_deadline` then."""
+        return self._next_due if self.running and not self.finished and self.params.mode == "realtime" else None
+
+    def on_deadline(self) -> None:
+        self._next_due += self.dt
+        self._tick()
+
+    # ------------------------------------------------------------------ stepping
+
+    def _publish_step(self) -> None:
+        """Publish ``X_k`` on every stream; in lockstep, start waiting for its answer.
+
+        ``state`` goes first: it is the only one on the loop's critical path (the controller
+        computes while the plant fills and publishes the others).
+        """
+        k, x = self.k, self.x
+        data = self._wire_state.encode(k, x)
+        self._awaiting = True
+        self._pub_times[k % RING] = time.perf_counter()
+        if not self.publish_waiting(self._pub_state, data):
+            return
+        self._sent_at = time.perf_counter()
+        sec, nsec = stamp(k * self.dt_ns)
+        np.matmul(self._c_tip, x, out=self._tip)
+        np.matmul(self._c_j, x, out=self._jv)
+        jv = self._jv + self._j_off
+        effort = self._j_k * (jv[:3] - self._j_off[:3])
+        ok = (self.publish_waiting(self._pub_tip, self._wire_tip.encode(k, self._tip + self._tip_off))
+              and self.publish_waiting(self._pub_joint, self._wire_joint.encode(sec, nsec, jv[:3], jv[3:], effort)))
+        if ok and (self.params.mode == "realtime" or k % self.params.clock_every == 0 or k == self.n_steps):
+            self.publish_waiting(self._pub_clock, self._wire_clock.encode(sec, nsec))
+
+    def _advance(self, u: np.ndarray) -> None:
+        """``X_{k+1} = Φ X_k + Γ0 u_k`` (the arithmetic of ``simulate_sampled``)."""
+        np.copyto(self._ubuf, u)
+        np.matmul(self._phi, self.x, out=self._t1)
+        np.matmul(self._gam, self._ubuf, out=self._t2)
+        np.add(self._t1, self._t2, out=self.x)
+        self.k += 1
+
+    def _on_command(self, data: bytes) -> None:
+        now = time.perf_counter()
+        try:
+            tag, u = self._wire_cmd.decode(data)
+        except MessageError as exc:
+            self.faults.report("rejected_undecodable", f"command rejected: {exc}")
+            return
+        fault = check_vector(u, self.model.n_patches)
+        if fault is not None:
+            detail = {"wrong_length": f"{u.size} values, expected {self.model.n_patches} (one per patch)",
+                      "nan": "NaN in the voltages", "inf": "infinite voltage"}[fault]
+            self.faults.report(f"rejected_{fault}", f"command rejected: {detail}")
+            return
+        if not self.running or self.finished:
+            self.faults.report("rejected_unsolicited", f"command tagged step {tag} while no step is running")
+            return
+        if np.abs(u).max(initial=0.0) > self.limit:
+            self.clamped += 1
+            u = np.clip(u, -self.limit, self.limit)
+        if self.params.mode == "lockstep":
+            if not self._awaiting or (tag is not None and tag != self.k):
+                self.faults.report("rejected_stale", f"command tagged step {tag} while waiting for step "
+                                   f"{self.k if self._awaiting else 'none'}: not applied")
+                return
+            self._awaiting = False
+            self.accepted += 1
+            if tag is not None:
+                self.rtt_us.add((now - self._pub_times[tag % RING]) * 1e6)
+            if self.n_steps is not None and self.k >= self.n_steps:
+                self._end()
+                return
+            self._advance(u)
+            self._publish_step()
+            return
+        # realtime: hold the newest command
+        self.accepted += 1
+        self._u = u
+        self._last_cmd_at = time.monotonic()
+        if self.watchdog_fired:
+            self.watchdog_fired = False
+            self.get_logger().info(f"watchdog: commands are back at step {self.k}")
+        if tag is not None:
+            t_pub = self._pub_times[tag % RING]
+            if tag <= self.k and math.isfinite(t_pub):
+                self.rtt_us.add((now - t_pub) * 1e6)
+            if tag < self.k:
+                self.late += 1
+
+    def _tick(self) -> None:
+        """Realtime tick: step with the held command (zero when the watchdog fired), publish.
+
+        Tick ``j`` (0-based) is due at ``t0 + (j + 1) dt``; its lateness and the period since the
+        previous tick go to the histograms, a tick more than one period late is an overrun.
+        """
+        now = time.perf_counter()
+        j = self._ticks
+        self._ticks += 1
+        if j:
+            self.period_us.add((now - self._last_tick) * 1e6)
+        self._last_tick = now
+        late_us = (now - (self._t0 + (j + 1) * self.dt)) * 1e6
+        self.lateness_us.add(abs(late_us))
+        if late_us > self.dt * 1e6:
+            self.overruns += 1
+        if j == 0:
+            self._publish_step()
+            return
+        if self.n_steps is not None and self.k >= self.n_steps:
+            self._end()
+            return
+        if time.monotonic() - self._last_cmd_at > self.timeout:
+            if not self.watchdog_fired:
+                self.watchdog_fired = True
+                self.watchdog_trips += 1
+                self.get_logger().warning(f"watchdog: no command for {self.timeout * 1e3:g} ms at step "
+                                          f"{self.k}: zero volts until commands come back")
+            self._u = self._zero
+        self._advance(self._u)
+        self._publish_step()
+
+    def _check_lockstep_timeout(self) -> None:
+        if self.running and self._awaiting and not self.finished and time.perf_counter() - self._sent_at > self.timeout:
+            self.finished = True
+            self.wall_s = time.perf_counter() - self._run_started
+            self._publish_diagnostics()
+            self.finish(1, f"lockstep: no command answering step {self.k} within command_timeout_s = "
+                           f"{self.timeout:g} s (is the controller running?)")
+
+    def _end(self) -> None:
+        self.finished = True
+        self.wall_s = time.perf_counter() - self._run_started
+        self._publish_diagnostics()
+        self.finish(0, f"finished: {self.k} steps ({self.k * self.dt:g} s simulated) in {self.wall_s:.3f} s wall "
+                       f"({self.k / max(self.wall_s, 1e-9):.0f} steps/s), "
+                       f"{self.accepted} commands accepted, {self.faults.total()} rejected, {self.clamped} clamped"
+                       + (f"; realtime: {self.late} late, overruns {self.overruns}, watchdog trips "
+                          f"{self.watchdog_trips}, on time (<= {ON_TIME_US:g} us) "
+                          f"{100 * self.lateness_us.fraction_at_most(ON_TIME_US):.2f}%, period p50/p99/max "
+                          f"{self.period_us.percentile(50):.0f}/{self.period_us.percentile(99):.0f}/"
+                          f"{self.period_us.max_us:.0f} us, round trip p50/p99 {self.rtt_us.percentile(50):.0f}/"
+                          f"{self.rtt_us.percentile(99):.0f} us" if self.params.mode == "realtime" else ""))
+
+    # ------------------------------------------------------------------ diagnostics
+
+    def diagnostics_values(self) -> dict[str, object]:
+        """Everything ``/diagnostics`` reports, by key (times in µs)."""
+        values: dict[str, object] = {
+            "mode": self.params.mode, "step": self.k, "sim_time_s": self.k * self.dt, "steps_total":
+            self.n_steps if self.n_steps is not None else "unbounded", "overruns": self.overruns,
+            "commands_accepted": self.accepted, "commands_rejected": self.faults.total(),
+            "commands_clamped": self.clamped, "commands_late": self.late,
+            "watchdog": "fired" if self.watchdog_fired else "ok", "watchdog_trips": self.watchdog_trips,
+            "command_timeout_s": self.timeout,
+        }
+        for kind in ("wrong_length", "nan", "inf", "stale", "unsolicited", "undecodable"):
+            values[f"rejected_{kind}"] = self.faults.counts.get(f"rejected_{kind}", 0)
+        if self.params.mode == "realtime":
+            values.update({
+                "ticks": self.lateness_us.count,
+                "ticks_on_time_fraction": self.lateness_us.fraction_at_most(ON_TIME_US),
+                "period_p50_us": self.period_us.percentile(50), "period_p99_us": self.period_us.percentile(99),
+                "period_max_us": self.period_us.max_us,
+            })
+        if self.running:
+            wall = self.wall_s if self.finished else time.perf_counter() - self._run_started
+            values.update({"run_wall_s": wall, "steps_per_s": self.k / wall if wall > 0 else math.nan})
+        values.update({"round_trip_p50_us": self.rtt_us.percentile(50), "round_trip_p99_us":
+                       self.rtt_us.percentile(99), "round_trip_max_us": self.rtt_us.max_us,
+                       "round_trips": self.rtt_us.count})
+        return values
+
+    def _publish_diagnostics(self) -> None:
+        if self.watchdog_fired:
+            level, text = DiagnosticStatus.WARN, f"watchdog fired: no command for {self.timeout * 1e3:g} ms, zero volts"
+        elif self.finished:
+            level, text = DiagnosticStatus.OK, "finished"
+        elif not self.running:
+            level, text = DiagnosticStatus.OK, "waiting for peers"
+        else:
+            level, text = DiagnosticStatus.OK, "running"
+        msg = DiagnosticArray()
+        msg.header.stamp = self.get_clock().now().to_msg()
+        msg.status = [diagnostic_status(f"{self.get_fully_qualified_name()}: plant", level, text,
+                                        self.diagnostics_values())]
+        self.publish_waiting(self._pub_diag, msg, give_up_s=1.0)
+
+
+def main(args: list[str] | None = None) -> int:
+    """Console script ``plant`` (``ros2 run piezoarm_ros plant --ros-args ...``)."""
+    return run_node("plant", lambda ctx: Plant(context=ctx), args)
+
+
+if __name__ == "__main__":
+    raise SystemExit(main())

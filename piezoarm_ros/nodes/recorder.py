@@ -1,0 +1,184 @@
+"""``recorder``: every topic of a run, as serialized messages, into a rosbag2 MCAP bag.
+
+Topics: those named by the ``topics`` parameter (relative names resolve in the node's
+namespace), or, when it is empty, every topic under the node's namespace plus ``/clock`` and
+``/diagnostics``, found through the graph API and re-scanned every ``scan_period_s`` so that
+topics appearing later are recorded too. Each topic is subscribed with ``raw=True`` (the CDR
+bytes as they came from DDS: no decode, no re-encode) with the reliability and durability its
+publisher offers and KEEP_ALL history, and written with :class:`piezoarm_ros.bag.BagWriter`
+together with that offered QoS. Log time is the receive time (wall clock, ns); the publish time
+is the same (the EventsExecutor of the 7.1.x wheels cannot hand raw messages with their
+``MessageInfo``).
+
+The recorder takes what has arrived every ``batch_period_s`` (5 ms) in one batch rather than
+waking for each message: on a small machine that leaves the CPU to the control loop (the
+readers' KEEP_ALL queues hold the batch). The launcher also runs it at a lower priority (nice).
+
+On SIGINT or SIGTERM the recorder goes on taking messages until none came for ``drain_s`` (at
+most ``drain_limit_s``), so that nothing that reached it is lost, finishes the bag (MCAP summary, ``metadata.yaml``) and prints
+the message count of every topic. Data reach the operating system every ``flush_period_s``, so
+a recorder killed with SIGKILL leaves a bag that ``piezoarm_ros.bag.recover`` completes.
+"""
+from __future__ import annotations
+
+import sys
+import time
+from dataclasses import dataclass
+from functools import partial
+from typing import Any
+
+from rclpy.context import Context
+from rclpy.parameter import Parameter
+from rclpy.qos import DurabilityPolicy, ReliabilityPolicy
+
+from ..bag import BagWriter
+from ..errors import BagError, ConfigError
+from .common import (
+    CLOCK_TOPIC, DEFAULT_NAMESPACE, DIAGNOSTICS_TOPIC, PiezoNode, declare_params, message_class,
+    offered_to_bag_qos, param, run_node, subscriber_qos_for,
+)
+
+GLOBAL_TOPICS = (CLOCK_TOPIC, DIAGNOSTICS_TOPIC)
+
+
+@dataclass(frozen=True)
+class RecorderParams:
+    """Parameters of the recorder node (all read-only)."""
+
+    output: str = param("bag directory to create (must not exist or be empty)", "")
+    topics: tuple[str, ...] = param("topics to record (empty: every topic under the namespace, /clock and "
+                                    "/diagnostics, discovered)", ())
+    scan_period_s: float = param("wall period of the topic discovery (s)", 0.25, lo=0.01)
+    flush_period_s: float = param("longest time a message stays in memory before it reaches the OS (s)",
+                                  1.0, lo=0.01)
+    drain_s: float = param("on SIGINT/SIGTERM, keep taking messages until none came for this long (s)",
+                           0.3, lo=0.0)
+    drain_limit_s: float = param("... but at most this long, when messages keep coming (s)", 1.0, lo=0.0)
+    batch_period_s: float = param("take the messages that arrived every this much wall time, in one batch "
+                                  "(s; 0 = as each arrives). Batching wakes the recorder less often and leaves "
+                                  "the CPU to the control loop; the readers' KEEP_ALL queues hold the batch",
+                                  0.005, lo=0.0, hi=0.1)
+
+
+def _weakest(offers: list[Any]) -> Any:
+    """The offered profile a subscription must match so that it matches every publisher:
+    best effort if any publisher is, volatile if any is."""
+    return min(offers, key=lambda q: (q.reliability != ReliabilityPolicy.BEST_EFFORT,
+                                      q.durability != DurabilityPolicy.VOLATILE))
+
+
+class Recorder(PiezoNode):
+    """The bag recorder (see the module docstring)."""
+
+    def __init__(self, *, context: Context | None = None, namespace: str = DEFAULT_NAMESPACE,
+                 parameter_overrides: list[Parameter] | None = None) -> None:
+        super().__init__("recorder", namespace=namespace, context=context, parameter_overrides=parameter_overrides)
+        p = self.params = declare_params(self, RecorderParams)
+        if not p.output:
+            raise ConfigError("parameter output: not set (pass -p output:=runs/NAME)")
+        self._wanted = tuple(self.resolve_topic_name(t) for t in p.topics)
+        self._writer = BagWriter(p.output, flush_period_s=p.flush_period_s)
+        self._subs: dict[str, Any] = {}
+        self._skipped: set[str] = set()
+        self.received = 0
+        self._closed = False
+        ns = self.get_namespace().rstrip("/")
+        self._prefix = ns + "/"
+        self._events = 0  # timer runs (so that a batch pass of only timers also counts as work)
+        self.create_timer(p.scan_period_s, self._scan)
+        self._scan()
+        what = ", ".join(self._wanted) if self._wanted else f"every topic under {self._prefix}, /clock, /diagnostics"
+        self.get_logger().info(f"recording {what} into {p.output}")
+
+    def _wants(self, topic: str) -> bool:
+        if self._wanted:
+            return topic in self._wanted
+        return topic.startswith(self._prefix) or topic in GLOBAL_TOPICS
+
+    def _scan(self) -> None:
+        """Subscribe to every wanted topic that has a publisher and is not recorded yet."""
+        self._events += 1
+        for topic, types in self.get_topic_names_and_types():
+            if topic in self._subs or topic in self._skipped or not self._wants(topic):
+                continue
+            infos = self.get_publishers_info_by_topic(topic)
+            if not infos:
+                continue
+            if len(set(types)) != 1:
+                self._skip(topic, f"it has several types ({', '.join(types)})")
+                continue
+            msg_type = types[0]
+            offered = _weakest([i.qos_profile for i in infos])
+            try:
+                cls = message_class(msg_type)
+                self._writer.add_topic(topic, msg_type, offered_to_bag_qos(offered))
+            except (BagError, ImportError, AttributeError, ValueError) as exc:
+                self._skip(topic, str(exc))
+                continue
+            self._subs[topic] = self.create_subscription(
+                cls, topic, partial(self._on_message, topic), subscriber_qos_for(offered), raw=True)
+            self.get_logger().info(f"recording {topic} ({msg_type}, {offered.reliability.name.lower()}, "
+                                   f"{offered.durability.name.lower()})")
+
+    def _skip(self, topic: str, why: str) -> None:
+        self._skipped.add(topic)
+        self.get_logger().warning(f"not recording {topic}: {why}")
+
+    def _on_message(self, topic: str, data: bytes) -> None:
+        now = time.time_ns()
+        self._writer.write(topic, data, now, now)
+        self.received += 1
+
+    @property
+    def counts(self) -> dict[str, int]:
+        """Messages written per topic so far."""
+        return dict(self._writer.counts)
+
+    def spin_pass(self, executor: Any) -> None:
+        """Sleep ``batch_period_s``, then take every message that has arrived."""
+        period = self.params.batch_period_s
+        if period <= 0:
+            executor.spin_once(timeout_sec=0.1)
+            return
+        time.sleep(period)
+        self._take_all(executor)
+
+    def _take_all(self, executor: Any, limit: int = 100_000) -> None:
+        """Run callbacks until a pass runs none (bounded by ``limit``)."""
+        for _ in range(limit):
+            before = self.received + self._events
+            executor.spin_once(timeout_sec=0.0)
+            if self.received + self._events == before:
+                return
+
+    def on_stop_requested(self, executor: Any) -> None:
+        """Take what has arrived: until no message came for ``drain_s``, at most ``drain_limit_s``."""
+        deadline = time.monotonic() + self.params.drain_limit_s
+        quiet_since = time.monotonic()
+        seen = self.received
+        while time.monotonic() < deadline and time.monotonic() - quiet_since < self.params.drain_s:
+            executor.spin_once(timeout_sec=0.02)
+            if self.received != seen:
+                seen, quiet_since = self.received, time.monotonic()
+
+    def close(self) -> None:
+        """Finish the bag and print the counts per topic (stdout)."""
+        if self._closed:
+            return
+        self._closed = True
+        super().close()
+        counts = self._writer.close()
+        total = sum(counts.values())
+        lines = [f"recorder: {total} messages in {self.params.output}"]
+        lines += [f"  {topic}: {n}" for topic, n in sorted(counts.items())]
+        print("\n".join(lines), flush=True)
+        sys.stdout.flush()
+
+
+def main(args: list[str] | None = None) -> int:
+    """Console script ``recorder``."""
+    return run_node("recorder", lambda ctx: Recorder(context=ctx), args)
+
+
+if __name__ == "__main__":
+    raise SystemExit(main())
