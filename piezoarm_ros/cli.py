@@ -18,6 +18,9 @@ SUBCOMMAND_MODULES = (
     "piezoarm_ros.tools.core_commands",
     "piezoarm_ros.tools.bag_commands",
     "piezoarm_ros.launch",
+    "piezoarm_ros.tools.replay",
+    "piezoarm_ros.tools.topic",
+    "piezoarm_ros.tools.report",
 )
 
 

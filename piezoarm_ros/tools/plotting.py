@@ -43,3 +43,87 @@ def plot_mode_shapes(model: Model, path: str, count: int = 4) -> None:
     fig.tight_layout()
     fig.savefig(path, dpi=100)
     plt.close(fig)
+
+
+def plot_response(runs, path: str, window: tuple[float, float] | None = None,
+                  title: str | None = None) -> dict[str, list[tuple[str, np.ndarray, np.ndarray]]]:
+    """The paper's Figures 4 and 5 from recorded runs, in one figure of three panels: the
+    end-effector's X and Y displacement from rest (m) against time (s), every run overlaid
+    (uncontrolled ones dashed), and the patch voltages (V) of the controlled runs.
+
+    ``runs`` are :class:`~piezoarm_ros.tools.report.RecordedRun`; ``window`` draws only the
+    samples with ``t0 <= t <= t1`` (s). Returns what was drawn, read back from the figure's lines:
+    ``{"x": [(label, t, dx)], "y": [...], "voltage": [...]}``.
+    """
+    plt = _figure()
+    fig, axes = plt.subplots(3, 1, figsize=(11, 10), sharex=True,
+                             gridspec_kw={"height_ratios": [3, 3, 2]})
+    ax_x, ax_y, ax_v = axes
+    controlled = [r for r in runs if r.controlled]
+    uncontrolled = [r for r in runs if not r.controlled]
+    greys = ("0.55", "0.35", "0.7", "0.2")
+    # uncontrolled runs first (underneath, grey), the controlled ones over them in colour
+    t0, t1 = window if window is not None else (-np.inf, np.inf)
+
+    def part(t: np.ndarray) -> np.ndarray:
+        return (t >= t0 - 1e-12) & (t <= t1 + 1e-12)
+
+    for k, run in enumerate(uncontrolled + controlled):
+        sel = part(run.t)
+        t, d = run.t[sel], run.displacement[sel]
+        if run.controlled:
+            style = {"lw": 0.8, "color": f"C{k - len(uncontrolled)}", "zorder": 3}
+        else:
+            style = {"lw": 1.0, "color": greys[k % len(greys)], "zorder": 2}
+        ax_x.plot(t, d[:, 0], label=run.legend, **style)
+        ax_y.plot(t, d[:, 1], label=run.legend, **style)
+    for run in controlled:
+        sel = part(run.t_u)
+        for j, name in enumerate(run.patch_names):
+            label = name if len(controlled) == 1 else f"{run.name}: {name}"
+            ax_v.plot(run.t_u[sel], run.voltages[sel, j], lw=0.5, alpha=0.7, label=label)
+    ax_x.set_ylabel("X displacement [m]")
+    ax_y.set_ylabel("Y displacement [m]")
+    ax_v.set_ylabel("patch voltage [V]")
+    ax_v.set_xlabel("time [s]")
+    ax_x.set_title("end-effector X displacement from rest (Figure 4)")
+    ax_y.set_title("end-effector Y displacement from rest (Figure 5)")
+    ax_v.set_title("piezo patch voltages" + ("" if controlled else " (no controlled run: all zero)"))
+    for ax in axes:
+        ax.grid(True, alpha=0.3)
+        ax.axhline(0.0, color="0.6", lw=0.6)
+    if len(uncontrolled) == 1 and controlled:  # the numbers behind the overlay
+        from ..core.simulate import summarize_arrays
+
+        def rms(run) -> np.ndarray:
+            d = run.displacement[part(run.t)]
+            s = summarize_arrays(run.name, d, np.empty(0))
+            return np.array([s.rms_x, s.rms_y])
+
+        base = rms(uncontrolled[0])
+        for axis, ax in enumerate((ax_x, ax_y)):
+            text = "; ".join(f"{r.name}: {rms(r)[axis] / base[axis]:.3f}" for r in controlled)
+            ax.text(0.01, 0.03, f"RMS / uncontrolled RMS: {text}", transform=ax.transAxes, fontsize=9,
+                    bbox={"facecolor": "white", "alpha": 0.85, "edgecolor": "0.8"})
+    ax_x.legend(loc="upper right", fontsize=9, framealpha=0.9)
+    ax_y.legend(loc="upper right", fontsize=9, framealpha=0.9)
+    if controlled:
+        ax_v.legend(loc="upper center", bbox_to_anchor=(0.5, -0.28), fontsize=8, frameon=False,
+                    ncol=min(6, sum(len(r.patch_names) for r in controlled)))
+    if window is not None:
+        ax_v.set_xlim(t0, min(t1, max(float(r.t[-1]) for r in runs)))
+    fig.suptitle(title or "End-effector vibration, controlled and uncontrolled (Shen et al. 1997, Figs. 4 and 5)")
+    fig.tight_layout()
+    drawn = {name: [(line.get_label(), np.asarray(line.get_xdata(orig=True), dtype=float),
+                     np.asarray(line.get_ydata(orig=True), dtype=float))
+                    for line in ax.get_lines() if not line.get_label().startswith("_")]
+             for name, ax in (("x", ax_x), ("y", ax_y), ("voltage", ax_v))}
+    try:
+        fig.savefig(path, dpi=100)
+    except (OSError, ValueError) as exc:
+        from ..errors import ConfigError
+
+        raise ConfigError(f"{path}: cannot write the figure ({exc})") from None
+    finally:
+        plt.close(fig)
+    return drawn
