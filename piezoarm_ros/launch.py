@@ -34,12 +34,11 @@ from dataclasses import dataclass, field
 from pathlib import Path
 from typing import IO, Any
 
-import numpy as np
 
-from .core.config import load_config
+from .core.config import Config, load_config
 from .core.lqr import design_lqr
 from .core.model import build_model
-from .core.simulate import Summary, summary_table
+from .core.simulate import Summary, summarize_arrays, summary_table
 from .errors import BagError, ConfigError, NodeFailure
 
 NODES = ("recorder", "controller", "plant")  # start order; stop order: plant, controller, recorder
@@ -238,41 +237,12 @@ class SimResult:
     table: str = field(repr=False)
 
 
-def summary_from_arrays(label: str, displacement: np.ndarray, voltages: np.ndarray) -> Summary:
-    """The core's :class:`~piezoarm_ros.core.simulate.Summary` from arrays, as
-    :func:`~piezoarm_ros.core.simulate.summarize` computes it from a Run.
+def bag_summary(bag: str | os.PathLike[str], label: str, cfg: Config) -> Summary:
+    """The summary of a recorded run of configuration ``cfg`` (read as ``piezoarm report`` reads it)."""
+    from .tools.report import load_run
 
-    ``displacement`` is the tip displacement from rest, X and Y (m, N x 2); ``voltages`` the
-    commands (V, M x patches; M may differ from N in a realtime run).
-    """
-    d = np.asarray(displacement, dtype=float).reshape(-1, 2)
-    u = np.asarray(voltages, dtype=float)
-    rms = np.sqrt(np.mean(d**2, axis=0)) if d.size else np.full(2, np.nan)
-    peak = np.max(np.abs(d), axis=0) if d.size else np.full(2, np.nan)
-    return Summary(label, float(rms[0]), float(rms[1]), float(peak[0]), float(peak[1]),
-                   float(np.max(np.abs(u))) if u.size else 0.0, float(np.sqrt(np.mean(u**2))) if u.size else 0.0)
-
-
-def read_run(bag: str | os.PathLike[str], namespace: str = NAMESPACE) -> dict[str, np.ndarray]:
-    """Tip states (N x 6) and voltages (M x patches) of a recorded run, in recording order."""
-    from .bag import BagReader
-
-    tip_topic, volt_topic = f"{namespace}/tip_state", f"{namespace}/piezo_voltages"
-    with BagReader(bag) as reader:
-        missing = [t for t in (tip_topic, volt_topic) if t not in reader.topics]
-        if missing:
-            raise BagError(f"{bag}: no {', '.join(missing)} in the bag (not a piezoarm run?)")
-        out: dict[str, list[Any]] = {tip_topic: [], volt_topic: []}
-        for msg in reader.messages([tip_topic, volt_topic]):
-            out[msg.topic].append(reader.decode(msg).data)
-    return {"tip": np.array(out[tip_topic], dtype=float).reshape(-1, 6),
-            "voltages": np.array(out[volt_topic], dtype=float)}
-
-
-def bag_summary(bag: str | os.PathLike[str], label: str, tip_rest: np.ndarray) -> Summary:
-    """The summary of a recorded run; ``tip_rest`` is the undeformed tip state of its model."""
-    run = read_run(bag)
-    return summary_from_arrays(label, run["tip"][:, :2] - tip_rest[:2], run["voltages"])
+    run = load_run(bag, cfg, warn=None)
+    return summarize_arrays(label, run.displacement, run.voltages)
 
 
 @contextmanager
@@ -393,9 +363,8 @@ def run_sim(
 
     with BagReader(out_dir) as reader:
         counts = {t: i.message_count for t, i in reader.topics.items()}
-    tip_rest = model.arm.tip_output()[1]
-    summary = bag_summary(out_dir, "controlled" if control else "uncontrolled", tip_rest)
-    base = bag_summary(baseline, f"baseline {Path(baseline).name}"[:22], tip_rest) if baseline is not None else None
+    summary = bag_summary(out_dir, "controlled" if control else "uncontrolled", cfg)
+    base = bag_summary(baseline, f"baseline {Path(baseline).name}"[:22], cfg) if baseline is not None else None
     table = summary_table([base, summary] if base else [summary], baseline=base)
     return SimResult(out_dir, lease.domain_id, codes, counts, summary, base, wall, table)
 

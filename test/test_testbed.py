@@ -4,7 +4,7 @@ import os
 import numpy as np
 import pytest
 
-from piezoarm_ros.core.arm import build_arm, link_mass
+from piezoarm_ros.core.arm import link_mass
 from piezoarm_ros.core.config import load_config, replace
 from piezoarm_ros.core.model import build_model
 from piezoarm_ros.core.section import composite_section

@@ -11,7 +11,6 @@ from __future__ import annotations
 from dataclasses import dataclass, field
 
 import numpy as np
-import scipy.linalg as sla
 
 from ..errors import ModelError
 from .elements import direction_cosines, frame_mass, frame_stiffness, joint_stiffness
