@@ -9,7 +9,7 @@ bootstrap:
 	@bash scripts/bootstrap.sh
 
 demo: bootstrap
-	$(PY) -m piezoarm_ros.cli simulate --config config/testbed.yaml --continuous
+	$(PY) -m piezoarm_ros.cli demo --out runs/demo
 
 test: bootstrap
 	$(PY) -m pytest -q -p no:cacheprovider test

@@ -15,6 +15,7 @@ from .errors import PiezoarmError
 
 # Modules that add subcommands, in the order `piezoarm --help` lists them.
 SUBCOMMAND_MODULES = (
+    "piezoarm_ros.tools.demo",
     "piezoarm_ros.tools.core_commands",
     "piezoarm_ros.tools.bag_commands",
     "piezoarm_ros.launch",

@@ -183,6 +183,8 @@ def test_report_json_agrees_with_a_direct_computation(core_bags: dict[str, Path]
         for axis, key in ((0, "settling_time_x_s"), (1, "settling_time_y_s")):
             outside = np.flatnonzero(np.abs(d[:, axis]) > band)
             expect = None if outside[-1] == len(t) - 1 else t[outside[-1] + 1]
+            if expect is not None and t[-1] - expect < rep.SETTLED_HOLD * (t[-1] - t[0]):
+                expect = None  # settling in the last tenth of the record does not count
             assert entry[key] == (None if expect is None else pytest.approx(expect))
     ctl = next(e for e in report["runs"] if e["controlled"])
     for k, w in enumerate(ctl["windows"]):
@@ -239,9 +241,21 @@ class Stack:
         if self.finished:
             return
         self.finished = True
+        self.wait_recording()
         codes = {name: self.procs[name].stop() for name in ("plant", "controller", "recorder")}
         assert codes == {"plant": 0, "controller": 0, "recorder": 0}, {
             n: "\n".join(p.tail) for n, p in self.procs.items()}
+
+
+    def wait_recording(self, min_bytes: int = 3_000_000, timeout_s: float = 60.0) -> None:
+        """Wait until the recorder has flushed a few seconds of the run (~1.1 kB a step; a test that runs
+        alone would otherwise stop the stack before it steps)."""
+        deadline = time.monotonic() + timeout_s
+        while time.monotonic() < deadline:
+            if sum(f.stat().st_size for f in self.bag.glob("*.mcap")) >= min_bytes:
+                return
+            time.sleep(0.2)
+        raise AssertionError(f"the realtime stack recorded less than {min_bytes} bytes in {timeout_s:g} s")
 
 
 @pytest.fixture(scope="module")

@@ -224,14 +224,22 @@ def load_runs(bags: list[str], config: str | None, namespace: str | None = None,
 
 # --------------------------------------------------------------------------- metrics
 
+SETTLED_HOLD = 0.1
+"""A run counts as settled only if it then stays in the band for this fraction of the record."""
+
+
 def settling_time(t: np.ndarray, d: np.ndarray, band: float) -> float | None:
-    """The first time after which ``|d|`` stays within ``band``; None if the last sample is
-    outside (not settled within the record)."""
+    """The first time after which ``|d|`` stays within ``band`` to the end of the record; None
+    if it is not settled, or settles only in the last ``SETTLED_HOLD`` of the record (a late
+    zero crossing is not settling)."""
     outside = np.flatnonzero(np.abs(d) > band)
     if outside.size == 0:
         return float(t[0])
     last = int(outside[-1])
-    return None if last == d.size - 1 else float(t[last + 1])
+    if last == d.size - 1:
+        return None
+    settled = float(t[last + 1])
+    return settled if t[-1] - settled >= SETTLED_HOLD * (t[-1] - t[0]) else None
 
 
 def envelope_peaks(t: np.ndarray, d: np.ndarray) -> tuple[np.ndarray, np.ndarray]:
