@@ -65,6 +65,10 @@ def main() -> None:
 
     t_bare = best_of(bare)
     t_core = best_of(lambda: simulate_sampled(model, design, duration=n_steps * dt))
+    unlimited = replace(cfg, **{"controller.voltage_limit_v": 1e12})
+    design_free = design_lqr(model, unlimited.controller)
+    t_linear = best_of(lambda: simulate_sampled(model, design_free, duration=n_steps * dt))
+    saturated = float(np.mean(np.abs(simulate_sampled(model, design, duration=n_steps * dt).U) >= design.voltage_limit))
     t_free = best_of(lambda: simulate_sampled(model, None, duration=n_steps * dt))
     lines = [
         "# Core benchmark", "", f"Machine: {machine()}", "",
@@ -72,7 +76,10 @@ def main() -> None:
         f"{n_steps} steps, best of 5:", "",
         "| loop | steps/s | µs/step | vs bare |", "|---|---|---|---|",
     ]
-    for name, t in (("bare `x = Φ @ x`", t_bare), ("core sampled closed loop (gain, clip, step, record)", t_core),
+    for name, t in (("bare `x = Φ @ x`", t_bare),
+                    (f"core sampled closed loop, default testbed (±1 kV; {100 * saturated:.0f} % of the commands clipped)",
+                     t_core),
+                    ("core sampled closed loop, no voltage limit (nothing clipped)", t_linear),
                     ("core uncontrolled (step, record)", t_free)):
         lines.append(f"| {name} | {n_steps / t:,.0f} | {1e6 * t / n_steps:.2f} | {t / t_bare:.2f}x |")
     lines += ["", "Model build and LQR design (configured controller), best of 3:", "",

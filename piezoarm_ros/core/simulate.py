@@ -57,10 +57,11 @@ def simulate_sampled(
 ) -> Run:
     """The sampled loop (zero-order hold) every ``dt``; ``design=None`` gives zero volts.
 
-    One matrix-vector product a step: ``[X_{k+1}; u_k] = [[Φ - Γ0 K], [-K]] X_k``, written in
-    place into the recorded arrays; only when ``u_k`` leaves ``±limit`` is the clipped command
-    applied as the correction ``X_{k+1} += Γ0 (clip(u_k) - u_k)``. This equals
-    ``Φ X_k + Γ0 clip(-K X_k)`` to rounding (~1e-13 relative after 20 000 steps).
+    Row ``k`` of the record is ``[X_k, u_k]``, so ``[u_k, X_{k+1}]`` is contiguous in memory.
+    One matrix-vector product a step writes it: ``[u_k; X_{k+1}] = [[-K], [Φ - Γ0 K]] X_k``.
+    Only when ``u_k`` leaves ``±limit`` is ``u_k`` clipped in place and ``X_{k+1}`` recomputed
+    as ``[Φ, Γ0] [X_k; u_k]``. This equals ``Φ X_k + Γ0 clip(-K X_k)`` to rounding (~1e-11
+    relative after 20 000 steps).
     """
     n_steps, dt = _steps(model, duration, dt)
     disc = model.discrete(dt)
@@ -68,30 +69,28 @@ def simulate_sampled(
     n, m = x.size, model.n_patches
     k_gain = np.zeros((m, n)) if design is None else design.K
     lim = math.inf if design is None else design.voltage_limit
-    step = np.vstack([disc.Phi - disc.Gamma0 @ k_gain, -k_gain])
-    # row k + 1 of `rec` holds [X_{k+1}, u_k]; the views are made once, outside the loop
-    rec = np.zeros((n_steps + 1, n + m))
+    fused = np.vstack([-k_gain, disc.Phi - disc.Gamma0 @ k_gain])
+    held = np.hstack([disc.Phi, disc.Gamma0])
+    width = n + m
+    rec = np.zeros((n_steps + 2, width))  # one spare row: the last step writes X_{N+1}'s place
     rec[0, :n] = x
+    flat = rec.reshape(-1)
     rows = list(rec)
     states = [r[:n] for r in rows]
     commands = [r[n:] for r in rows]
-    gam = disc.Gamma0
+    blocks = [flat[k * width + n : (k + 1) * width + n] for k in range(n_steps + 1)]
     for k in range(n_steps):
-        np.matmul(step, states[k], out=rows[k + 1])
-        u = commands[k + 1]
+        np.matmul(fused, states[k], out=blocks[k])
         if design is not None:
-            ul = u.tolist()
+            ul = commands[k].tolist()
             if max(ul) > lim or min(ul) < -lim:
-                clipped = np.clip(u, -lim, lim)
-                states[k + 1] += gam @ (clipped - u)
-                u[:] = clipped
-    xs = rec[:, :n]
-    us = np.zeros((n_steps + 1, m))
-    us[:-1] = rec[1:, n:]
+                np.clip(commands[k], -lim, lim, out=commands[k])
+                np.matmul(held, rows[k], out=states[k + 1])
     if design is not None:
-        us[-1] = design.voltages(xs[-1])
+        np.matmul(-k_gain, states[n_steps], out=commands[n_steps])
+        np.clip(commands[n_steps], -lim, lim, out=commands[n_steps])
     t = np.arange(n_steps + 1) * dt
-    return _finish(model, t, xs, us, "controlled" if design else "uncontrolled")
+    return _finish(model, t, rec[: n_steps + 1, :n], rec[: n_steps + 1, n:], "controlled" if design else "uncontrolled")
 
 
 def simulate_continuous(
