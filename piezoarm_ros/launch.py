@@ -10,10 +10,30 @@ with the node's name.
 
 The launcher waits for the plant to finish its ``--duration``, then stops the controller and,
 last, the recorder (SIGINT; SIGTERM and SIGKILL after timeouts), so the bag holds the whole run.
-A node that exits early or with an error ends the run with :class:`~piezoarm_ros.errors.NodeFailure`
-naming it; Ctrl-C stops every child, finishes the bag and ends with exit code 130. Finally the
-run's summary is read back from the bag (tip RMS and peak displacement in X and Y, peak
-voltage), with the ratios to a ``--baseline`` bag when one is given.
+A node that exits early or with an error makes the run end with
+:class:`~piezoarm_ros.errors.NodeFailure` naming it (exit code 4):
+
+- the **controller** ending once the plant's run has started (e.g. killed): the run goes on
+  without it, recorded to the end: in realtime the plant's watchdog drops the voltages to zero
+  (``applied_voltages`` in the bag shows it, the last ``piezo_voltages`` message is the moment),
+  in lockstep the plant gives up after its ``command_timeout_s``. The failure is reported when
+  the plant has finished and the bag is closed. Before the run started (a bad parameter, a
+  failed design), it ends the run at once: the plant would wait for it forever;
+- the **recorder** ending: the run is stopped at once (nothing would record the rest); the bag
+  up to its last flush (at most ``flush_period_s`` = 1 s old) is completed with
+  ``piezoarm bag recover OUT``;
+- the **plant** failing: the others are stopped.
+
+Ctrl-C stops every child, finishes the bag and ends with exit code 130. Finally the run's
+summary is read back from the bag (tip RMS and peak displacement in X and Y, peak voltage),
+with the ratios to a ``--baseline`` bag when one is given.
+
+A killed process is noticed by its DDS peers when its participant's lease expires: 20 s with
+Fast DDS's defaults, during which a lockstep plant publishing to a killed recorder's KEEP_ALL
+readers is blocked. The launcher's runs use a lease of :data:`PARTICIPANT_LEASE_S` (3 s,
+announced every 0.5 s: the defaults' ratio) through a Fast DDS XML profile
+(``FASTRTPS_DEFAULT_PROFILES_FILE``, :func:`fastdds_profile`) unless the environment names a
+profile of its own.
 """
 from __future__ import annotations
 
@@ -40,6 +60,7 @@ from .core.lqr import design_lqr
 from .core.model import build_model
 from .core.simulate import Summary, summarize_arrays, summary_table
 from .errors import BagError, ConfigError, NodeFailure
+from .nodes import PLANT_RUNNING
 
 NODES = ("recorder", "controller", "plant")  # start order; stop order: plant, controller, recorder
 DOMAIN_IDS = range(10, 102)  # 0-101 are the safe ROS domain ids on Linux; leave 0-9 to others
@@ -51,6 +72,12 @@ TAIL_LINES = 30
 NICENESS = {"recorder": 10}
 """Nice value added to a node's process: the recorder has slack (its queues hold what it has
 not taken yet), the control loop has none, so on a small machine the loop gets the CPU first."""
+PARTICIPANT_LEASE_S = 3.0
+"""DDS participant lease of the launcher's runs (s): a killed node is noticed within this."""
+LEASE_ANNOUNCEMENT_S = 0.5
+"""How often each participant announces it is alive (s); the lease tolerates 5 missed ones."""
+PROFILE_ENV = ("FASTRTPS_DEFAULT_PROFILES_FILE", "FASTDDS_DEFAULT_PROFILES_FILE")
+"""The environment variables naming a Fast DDS XML profile (2.x, 3.x)."""
 
 
 # --------------------------------------------------------------------------- domains
@@ -101,14 +128,75 @@ class DomainLease:
         self.release()
 
 
+def _duration_xml(seconds: float) -> str:
+    sec, nanosec = divmod(round(seconds * 1e9), 1_000_000_000)
+    return f"<sec>{sec}</sec><nanosec>{nanosec}</nanosec>"
+
+
+FASTDDS_PROFILE = f"""<?xml version="1.0" encoding="UTF-8" ?>
+<!-- written by piezoarm_ros.launch: the participant lease of piezoarm sim's runs -->
+<profiles xmlns="http://www.eprosima.com/XMLSchemas/fastRTPS_Profiles">
+  <participant profile_name="piezoarm_participant" is_default_profile="true">
+    <rtps>
+      <builtin>
+        <discovery_config>
+          <leaseDuration>{_duration_xml(PARTICIPANT_LEASE_S)}</leaseDuration>
+          <leaseAnnouncement>{_duration_xml(LEASE_ANNOUNCEMENT_S)}</leaseAnnouncement>
+        </discovery_config>
+      </builtin>
+    </rtps>
+  </participant>
+</profiles>
+"""
+
+
+def fastdds_profile() -> Path:
+    """The Fast DDS XML profile of the launcher's runs (:data:`FASTDDS_PROFILE`), written once
+    under :data:`LOCK_DIR` (replaced atomically when its content differs)."""
+    path = LOCK_DIR / "fastdds_profile.xml"
+    try:
+        if path.read_text() == FASTDDS_PROFILE:
+            return path
+    except OSError:
+        pass
+    LOCK_DIR.mkdir(parents=True, exist_ok=True)
+    tmp = path.with_name(f"{path.name}.{os.getpid()}.tmp")
+    tmp.write_text(FASTDDS_PROFILE)
+    os.replace(tmp, path)
+    return path
+
+
 def ros_env(domain_id: int, base: dict[str, str] | None = None) -> dict[str, str]:
-    """The environment of a run's processes: its domain, discovery on localhost only."""
+    """The environment of a run's processes: its domain, discovery on localhost only, the
+    short participant lease (:func:`fastdds_profile`) unless a profile is named already."""
     env = dict(os.environ if base is None else base)
     env.update({"ROS_DOMAIN_ID": str(domain_id), "ROS_AUTOMATIC_DISCOVERY_RANGE": "LOCALHOST",
                 "PYTHONUNBUFFERED": "1"})
     env.pop("ROS_STATIC_PEERS", None)
     env.pop("ROS_LOCALHOST_ONLY", None)
+    if not any(env.get(name) for name in PROFILE_ENV):
+        env[PROFILE_ENV[0]] = str(fastdds_profile())
     return env
+
+
+def launched_nodes(launcher_pid: int) -> dict[str, int]:
+    """The node processes a launcher process started, by node name (Linux ``/proc``): the
+    children of ``launcher_pid`` running ``-m piezoarm_ros.nodes.<name>``."""
+    found: dict[str, int] = {}
+    for entry in Path("/proc").iterdir():
+        if not entry.name.isdigit():
+            continue
+        try:
+            stat = (entry / "stat").read_text()
+            cmdline = (entry / "cmdline").read_bytes().split(b"\0")
+        except OSError:  # gone meanwhile
+            continue
+        if int(stat.rsplit(")", 1)[1].split()[1]) != launcher_pid:  # the field after the name: state, ppid
+            continue
+        modules = [arg.decode(errors="replace") for flag, arg in zip(cmdline, cmdline[1:]) if flag == b"-m"]
+        if modules and modules[0].startswith("piezoarm_ros.nodes."):
+            found[modules[0].rsplit(".", 1)[1]] = int(entry.name)
+    return found
 
 
 # --------------------------------------------------------------------------- processes
@@ -168,12 +256,18 @@ def _child_setup(niceness: int) -> Any:
 
 
 class NodeProcess:
-    """One launched node: its process, and its output forwarded line by line with a prefix."""
+    """One launched node: its process, and its output forwarded line by line with a prefix.
+
+    :attr:`running` is set when the node prints a line containing ``running_mark`` (the plant's
+    :data:`~piezoarm_ros.nodes.PLANT_RUNNING`: its run has started).
+    """
 
     def __init__(self, name: str, cmd: list[str], env: dict[str, str], sink: IO[str] | None,
-                 niceness: int = 0) -> None:
+                 niceness: int = 0, running_mark: str | None = None) -> None:
         self.name = name
         self.tail: collections.deque[str] = collections.deque(maxlen=TAIL_LINES)
+        self.running = threading.Event()
+        self._mark = running_mark
         self.proc = subprocess.Popen(
             cmd, env=env, stdin=subprocess.DEVNULL, stdout=subprocess.PIPE, stderr=subprocess.STDOUT,
             text=True, bufsize=1, start_new_session=True, preexec_fn=_child_setup(niceness),
@@ -187,6 +281,8 @@ class NodeProcess:
         for line in self.proc.stdout:
             line = line.rstrip("\n")
             self.tail.append(line)
+            if self._mark is not None and self._mark in line:
+                self.running.set()
             if self._sink is not None:
                 try:
                     print(f"[{self.name}] {line}", file=self._sink, flush=True)
@@ -342,8 +438,8 @@ def run_sim(
         try:
             for node in NODES:
                 procs[node] = NodeProcess(node, node_command(node, node_params[node], params_file=params_file), env, log,
-                                          NICENESS.get(node, 0))
-            failure = _wait_for_plant(procs, timeout_s)
+                                          NICENESS.get(node, 0), PLANT_RUNNING if node == "plant" else None)
+            failure = _wait_for_plant(procs, timeout_s, log)
             early = {node: procs[node].returncode for node in ("controller", "recorder")}
             codes = _stop_in_order(procs)
         except BaseException:  # Ctrl-C (KeyboardInterrupt) or a launcher error: stop everything, in order
@@ -354,9 +450,13 @@ def run_sim(
                 failure = procs[node].failure("ended before the plant finished: ", early[node])
             elif failure is None and codes[node] != 0:
                 failure = procs[node].failure("", codes[node])
-        if failure is None and codes["plant"] != 0:
-            failure = procs["plant"].failure("", codes["plant"])
+        if codes["plant"] != 0:
+            plant_failure = procs["plant"].failure("", codes["plant"])
+            failure = plant_failure if failure is None else NodeFailure(f"{failure}; {plant_failure}")
         if failure is not None:
+            if not (out_dir / "metadata.yaml").is_file():
+                failure = NodeFailure(f"{failure}; the bag is incomplete: `piezoarm bag recover {out_dir}` "
+                                      "completes it up to the recorder's last flush")
             raise failure
     wall = time.monotonic() - t0
     from .bag import BagReader
@@ -375,18 +475,32 @@ def _stop_in_order(procs: dict[str, NodeProcess]) -> dict[str, int]:
     return {node: procs[node].stop() for node in ("plant", "controller", "recorder") if node in procs}
 
 
-def _wait_for_plant(procs: dict[str, NodeProcess], timeout_s: float | None) -> NodeFailure | None:
-    """Wait for the plant to exit; a failure if another node dies first or time runs out."""
+def _wait_for_plant(procs: dict[str, NodeProcess], timeout_s: float | None,
+                    log: IO[str] | None) -> NodeFailure | None:
+    """Wait for the plant to exit; the failure to report, if any (see the module docstring).
+
+    Returns at once when the recorder ends, when the controller ends before the plant's run
+    started, or when ``timeout_s`` (wall s) passes. A controller ending during the run is
+    announced on ``log`` and returned once the plant has exited.
+    """
     start = time.monotonic()
+    lost: NodeFailure | None = None
     while procs["plant"].returncode is None:
-        for node in ("controller", "recorder"):
-            code = procs[node].returncode
-            if code is not None:
-                return procs[node].failure("ended before the plant finished: ", code)
+        code = procs["recorder"].returncode
+        if code is not None:
+            return procs["recorder"].failure("ended before the plant finished: ", code)
+        code = procs["controller"].returncode
+        if code is not None and lost is None:
+            if not procs["plant"].running.is_set():
+                return procs["controller"].failure("ended before the plant finished: ", code)
+            lost = procs["controller"].failure("ended during the run: ", code)
+            lost = NodeFailure(f"{lost}; the run went on without it")
+            if log is not None:
+                print(f"[launch] {lost}", file=log, flush=True)
         if timeout_s is not None and time.monotonic() - start > timeout_s:
             return NodeFailure(f"plant: the run did not finish within {timeout_s:g} s")
         time.sleep(0.05)
-    return None
+    return lost
 
 
 # --------------------------------------------------------------------------- CLI

@@ -1,5 +1,5 @@
 """Shared fixtures: paths, a ROS domain of its own per test, the run environment, rclpy contexts,
-and helpers to start nodes and the ``piezoarm sim`` launcher.
+and helpers to start nodes and the ``piezoarm`` command (to completion, or in the background).
 
 Every ROS test gets its own ``ROS_DOMAIN_ID`` from :class:`piezoarm_ros.launch.DomainLease` (the
 lock files that ``piezoarm sim`` uses too, so concurrent tests and runs never share a domain)
@@ -8,8 +8,11 @@ the core tests do not need it.
 """
 from __future__ import annotations
 
+import signal
 import subprocess
 import sys
+import threading
+import time
 from collections.abc import Iterator
 from pathlib import Path
 from typing import Any
@@ -91,3 +94,72 @@ def piezoarm_cli(ros_env: dict[str, str]) -> Any:
                               capture_output=True, text=True, timeout=timeout, stdin=subprocess.DEVNULL)
 
     return run
+
+
+def wait_for_line(proc: Any, pattern: str, timeout: float = 60.0) -> None:
+    """Wait until a :class:`~piezoarm_ros.launch.NodeProcess` has printed a line containing
+    ``pattern`` (AssertionError if it exits or ``timeout`` s pass first)."""
+    deadline = time.monotonic() + timeout
+    while time.monotonic() < deadline:
+        if any(pattern in line for line in list(proc.tail)):
+            return
+        assert proc.returncode is None, f"{proc.name} exited: {list(proc.tail)}"
+        time.sleep(0.05)
+    raise AssertionError(f"{proc.name} never printed {pattern!r}: {list(proc.tail)}")
+
+
+class Background:
+    """``python -m piezoarm_ros.cli ARGS`` running in the background, its stderr collected line by
+    line (so that the children's forwarded output never fills the pipe)."""
+
+    def __init__(self, args: tuple[str, ...], env: dict[str, str]) -> None:
+        self.proc = subprocess.Popen([sys.executable, "-m", "piezoarm_ros.cli", *args], cwd=REPO, env=env,
+                                     stdin=subprocess.DEVNULL, stdout=subprocess.PIPE, stderr=subprocess.PIPE,
+                                     text=True)
+        self.err_lines: list[str] = []
+        self._out: list[str] = []
+        self._readers = [threading.Thread(target=self._collect, args=(self.proc.stderr, self.err_lines), daemon=True),
+                         threading.Thread(target=self._collect, args=(self.proc.stdout, self._out), daemon=True)]
+        for reader in self._readers:
+            reader.start()
+
+    @staticmethod
+    def _collect(stream: Any, into: list[str]) -> None:
+        for line in stream:
+            into.append(line.rstrip("\n"))
+
+    def wait_for(self, pattern: str, timeout: float = 90.0) -> None:
+        """Wait until a stderr line contains ``pattern``."""
+        deadline = time.monotonic() + timeout
+        while not any(pattern in line for line in list(self.err_lines)):
+            assert self.proc.poll() is None, "exited:\n" + "\n".join(self.err_lines)
+            assert time.monotonic() < deadline, f"never printed {pattern!r}:\n" + "\n".join(self.err_lines)
+            time.sleep(0.05)
+
+    def finish(self, timeout: float = 120.0) -> tuple[int, str, str]:
+        """Wait for the exit: ``(exit code, stdout, stderr)``."""
+        code = self.proc.wait(timeout=timeout)
+        for reader in self._readers:
+            reader.join(timeout=10)
+        return code, "\n".join(self._out), "\n".join(self.err_lines)
+
+
+@pytest.fixture
+def piezoarm_background(ros_env: dict[str, str]) -> Iterator[Any]:
+    """``piezoarm_background(*args)`` starts ``piezoarm ARGS`` (a :class:`Background`) with the test's
+    environment; one still running at teardown is interrupted (SIGINT: it stops its children)."""
+    started: list[Background] = []
+
+    def start(*args: str) -> Background:
+        run = Background(args, ros_env)
+        started.append(run)
+        return run
+
+    yield start
+    for run in started:
+        if run.proc.poll() is None:
+            run.proc.send_signal(signal.SIGINT)
+            try:
+                run.proc.wait(timeout=60)
+            except subprocess.TimeoutExpired:
+                run.proc.kill()

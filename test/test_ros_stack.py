@@ -17,7 +17,7 @@ from typing import Any
 import numpy as np
 import pytest
 import yaml
-from conftest import TESTBED
+from conftest import TESTBED, wait_for_line
 
 from piezoarm_ros.bag import BagReader
 from piezoarm_ros.core.config import load_config
@@ -209,16 +209,6 @@ def test_realtime_run_completes_and_records(tmp_path: Path) -> None:
     assert np.isfinite(result.summary.rms_x) and result.summary.peak_v <= 1000.0
 
 
-def _wait_for_line(proc: Any, pattern: str, timeout: float = 60.0) -> None:
-    deadline = time.monotonic() + timeout
-    while time.monotonic() < deadline:
-        if any(pattern in line for line in list(proc.tail)):
-            return
-        assert proc.returncode is None, f"{proc.name} exited: {list(proc.tail)}"
-        time.sleep(0.05)
-    raise AssertionError(f"{proc.name} never printed {pattern!r}: {list(proc.tail)}")
-
-
 @pytest.mark.parametrize("sig", [signal.SIGINT, signal.SIGTERM], ids=["SIGINT", "SIGTERM"])
 def test_recorder_stopped_mid_run_leaves_a_complete_bag(sig: int, start_node: Any, tmp_path: Path) -> None:
     from rosbags.rosbag2 import Reader
@@ -227,7 +217,7 @@ def test_recorder_stopped_mid_run_leaves_a_complete_bag(sig: int, start_node: An
     recorder = start_node("recorder", output=str(out))
     start_node("controller", config=str(TESTBED), mode="realtime")
     plant = start_node("plant", config=str(TESTBED), mode="realtime", duration_s=30.0, wait_for_recorder=True)
-    _wait_for_line(plant, "peers matched")
+    wait_for_line(plant, "peers matched")
     time.sleep(1.0)
     recorder.proc.send_signal(sig)
     assert recorder.proc.wait(timeout=30) == 0

@@ -40,6 +40,7 @@ import array
 import dataclasses
 import importlib
 import math
+import re
 import signal
 import struct
 import sys
@@ -78,6 +79,7 @@ STATE_TOPIC = "state"
 TIP_TOPIC = "tip_state"
 JOINT_TOPIC = "joint_states"
 VOLTAGE_TOPIC = "piezo_voltages"
+APPLIED_TOPIC = "applied_voltages"
 CLOCK_TOPIC = "/clock"
 DIAGNOSTICS_TOPIC = "/diagnostics"
 
@@ -593,6 +595,13 @@ class PiezoNode(Node):
     """Set by :func:`run_node` when SIGINT or SIGTERM asks the node to stop."""
     busy_wait_s: float = 0.0
     """How long before a :meth:`deadline` the spin loop stops sleeping and polls (s)."""
+    listened_at: float = -math.inf
+    """When the spin loop last started handling what arrived (``time.monotonic()`` s): a node
+    behind its deadlines (catching up after a stall of its own) has not read what is waiting."""
+
+    def __init__(self, node_name: str, **kwargs: Any) -> None:
+        super().__init__(node_name, **kwargs)
+        self._published: dict[Any, int] = {}  # messages sent by publish_waiting, per publisher
 
     def deadline(self) -> float | None:
         """When :meth:`on_deadline` is due next (``time.perf_counter()`` s), or None."""
@@ -613,6 +622,14 @@ class PiezoNode(Node):
             (self.get_logger().info if code == 0 else self.get_logger().error)(message)
         self.exit_code = code
 
+    def published_counts(self) -> dict[str, int]:
+        """Messages published so far through :meth:`publish_waiting`, per topic (full name).
+
+        ``/diagnostics`` reports them (``published <topic>``), so that a bag's counts can be
+        checked against what was sent: the difference is what the recorder lost.
+        """
+        return {pub.topic_name: n for pub, n in self._published.items()}
+
     def publish_waiting(self, pub: Any, msg: Any, give_up_s: float = PUBLISH_GIVE_UP_S) -> bool:
         """Publish, waiting while a KEEP_ALL history is full.
 
@@ -626,6 +643,7 @@ class PiezoNode(Node):
         while True:
             try:
                 pub.publish(msg)
+                self._published[pub] = self._published.get(pub, 0) + 1
                 return True
             except RCLError as exc:
                 waited = time.monotonic() - start
@@ -691,10 +709,12 @@ def spin_until_deadline(node: PiezoNode, executor: Any) -> None:
     """
     due = node.deadline()
     if due is None:
+        node.listened_at = time.monotonic()
         executor.spin_once(timeout_sec=SPIN_PERIOD_S)
         return
     remaining = due - time.perf_counter()
     if remaining > node.busy_wait_s:
+        node.listened_at = time.monotonic()
         executor.spin_once(timeout_sec=min(remaining - node.busy_wait_s, SPIN_PERIOD_S))
         return
     while time.perf_counter() < due:
@@ -713,6 +733,16 @@ def set_timer_slack(seconds: float) -> None:
             pass
 
 
+_RCL_LOCATION = re.compile(r",? at /\S+:\d+")
+
+
+def ros_arguments_error(exc: BaseException) -> ConfigError:
+    """rcl's refusal of the command line (``--ros-args``: a remap rule, ``-p``, ``--params-file``,
+    ``--log-level``) as one :class:`ConfigError` line, without rcl's source locations."""
+    text = " ".join(_RCL_LOCATION.sub("", str(exc)).split())
+    return ConfigError(f"bad ROS arguments: {text.removeprefix('failed to initialize rcl: ')}")
+
+
 def run_node(name: str, factory: Callable[[Context], PiezoNode], args: list[str] | None = None) -> int:
     """The ``main()`` of a node: init, build, spin, stop on SIGINT/SIGTERM, clean up.
 
@@ -722,8 +752,17 @@ def run_node(name: str, factory: Callable[[Context], PiezoNode], args: list[str]
     requested stop.
     """
     context = Context()
-    rclpy.init(args=args if args is not None else sys.argv, context=context,
-               signal_handler_options=SignalHandlerOptions.NO)
+    # rcl logs its own error lines about a bad command line before raising: keep them quiet so
+    # that the user gets the one FATAL line below
+    rclpy.logging.set_logger_level("rcl", rclpy.logging.LoggingSeverity.FATAL)
+    try:
+        rclpy.init(args=args if args is not None else sys.argv, context=context,
+                   signal_handler_options=SignalHandlerOptions.NO)
+    except RCLError as exc:  # a malformed --ros-args, a missing or unreadable --params-file
+        rclpy.logging.get_logger(name).fatal(str(ros_arguments_error(exc)))
+        return ConfigError.exit_code
+    finally:
+        rclpy.logging.set_logger_level("rcl", rclpy.logging.LoggingSeverity.UNSET)
     stop = _StopRequest()
     previous = {s: signal.signal(s, stop) for s in (signal.SIGINT, signal.SIGTERM)}
     node: PiezoNode | None = None

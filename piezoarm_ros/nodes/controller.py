@@ -130,7 +130,8 @@ class Controller(PiezoNode):
             f"{self.get_fully_qualified_name()}: controller", DiagnosticStatus.OK,
             "control on" if self.control_enabled else "control off (zero volts)",
             {"states_answered": self.answered, "states_rejected": self.faults.total(),
-             "control_enabled": self.control_enabled, "voltage_limit_v": self._lim})]
+             "control_enabled": self.control_enabled, "voltage_limit_v": self._lim,
+             **{f"published {topic}": n for topic, n in sorted(self.published_counts().items())}})]
         self.publish_waiting(self._pub_diag, msg, give_up_s=1.0)
 
 

@@ -2,31 +2,41 @@
 
 Topics (namespace ``/piezoarm`` by default; ``-r __ns:=/other`` moves them):
 
-=================  =============================  =================================================
-``state``          std_msgs/Float64MultiArray     ``X_k = [q, q̇]`` (2n values, m, rad, m/s, rad/s);
-                                                  ``dim[0] = ("X=[q,qdot]", 2n, 2n)``, the entries in
-                                                  the order of ``model.arm.state_labels()``
-``tip_state``      std_msgs/Float64MultiArray     end-effector (node 11) ``[x, y, theta, vx, vy,
-                                                  omega]``, world frame, absolute, SI;
-                                                  ``dim[0] = ("x,y,theta,vx,vy,omega", 6, 6)``
-``joint_states``   sensor_msgs/JointState         ``shoulder, elbow, wrist``: position = configured
-                                                  angle + elastic rotation across the joint (rad),
-                                                  velocity (rad/s), effort = the joint spring's
-                                                  moment (N·m); ``header.stamp`` = simulation time,
-                                                  ``frame_id = "world"`` (the planar frame the
-                                                  shoulder angle is measured in)
-``/clock``         rosgraph_msgs/Clock            simulation time ``k dt``
-``/diagnostics``   diagnostic_msgs/DiagnosticArray about every ``diagnostics_period_s`` of wall time
-``piezo_voltages`` std_msgs/Float64MultiArray     subscribed: one voltage per patch (V), in the
-                                                  order of ``piezo.elements``
-=================  =============================  =================================================
+====================  =============================  =================================================
+``state``             std_msgs/Float64MultiArray     ``X_k = [q, q̇]`` (2n values, m, rad, m/s, rad/s);
+                                                     ``dim[0] = ("X=[q,qdot]", 2n, 2n)``, the entries in
+                                                     the order of ``model.arm.state_labels()``
+``tip_state``         std_msgs/Float64MultiArray     end-effector (node 11) ``[x, y, theta, vx, vy,
+                                                     omega]``, world frame, absolute, SI;
+                                                     ``dim[0] = ("x,y,theta,vx,vy,omega", 6, 6)``
+``joint_states``      sensor_msgs/JointState         ``shoulder, elbow, wrist``: position = configured
+                                                     angle + elastic rotation across the joint (rad),
+                                                     velocity (rad/s), effort = the joint spring's
+                                                     moment (N·m); ``header.stamp`` = simulation time,
+                                                     ``frame_id = "world"`` (the planar frame the
+                                                     shoulder angle is measured in)
+``/clock``            rosgraph_msgs/Clock            simulation time ``k dt``
+``/diagnostics``      diagnostic_msgs/DiagnosticArray about every ``diagnostics_period_s`` of wall time
+``applied_voltages``  std_msgs/Float64MultiArray     realtime only: the voltages the plant applied
+                                                     over step ``k`` (V, one per patch), tagged
+                                                     ``step=k``: ``X_{k+1} = Φ X_k + Γ0 u_k`` with
+                                                     this ``u_k`` (the held command, clamped; zeros
+                                                     while the watchdog has fired). ``N`` messages in a
+                                                     run of ``N`` steps (``k = 0..N-1``)
+``piezo_voltages``    std_msgs/Float64MultiArray     subscribed: one voltage per patch (V), in the
+                                                     order of ``piezo.elements``
+====================  =============================  =================================================
 
-The three Float64MultiArray topics carry the step tag ``dim[1] = ("step=0000000042", 1, 1)``
+The Float64MultiArray topics carry the step tag ``dim[1] = ("step=0000000042", 1, 1)``
 (:mod:`piezoarm_ros.nodes.common`). Messages go out and come in as CDR bytes of fixed layouts
 (``common.ArrayWire`` and friends), identical to what rclpy would serialize.
 
-Commands: a wrong length, NaN or infinity is rejected, counted and warned about (at most once a
-second per fault); values beyond ``controller.voltage_limit_v`` are clamped and counted.
+Commands: a wrong length, NaN or infinity, bytes that are no Float64MultiArray, a step tag the
+plant has not published (realtime: negative or ahead of the last published step; lockstep: any
+other than the step waited for) are rejected, counted by kind (``rejected_<kind>`` in
+``/diagnostics``) and warned about (at most once a second per kind, naming it); values beyond
+``controller.voltage_limit_v`` are clamped and counted. ``commands_received`` in ``/diagnostics``
+is always ``commands_accepted + commands_rejected``.
 
 **lockstep** (default). Before step 0 the plant waits until the controller subscribes to
 ``state`` and publishes on ``piezo_voltages`` (and, with ``wait_for_recorder``, until a recorder
@@ -46,9 +56,17 @@ until ``busy_wait_s`` before a tick, then waits actively; a late tick is not ski
 schedule catches up). At tick ``j`` the plant steps with the newest command it holds and
 publishes ``X_j``. When the controller answers every state before the next tick this is the
 lockstep run; an answer that arrives when a newer state is out (its tag is older than the last
-published step) is counted late. Watchdog: no command for ``command_timeout_s`` -> zero volts and
-WARN in ``/diagnostics`` until commands come back. ``/diagnostics`` carries the tick timing
-(lateness, period) and the round trip plant -> controller -> plant (from the step tags).
+published step) is counted late. Watchdog: no command for ``command_timeout_s`` while the plant
+was listening (the ticks of a plant catching up after a stall of its own do not count: it has
+not read what is waiting) -> zero volts and WARN in ``/diagnostics`` until commands come back;
+``applied_voltages`` shows the voltages applied at every step. ``/diagnostics`` carries the tick
+timing (lateness, period) and the round trip plant -> controller -> plant (from the step tags).
+In lockstep ``applied_voltages`` is not published: the voltages applied at step ``k`` are the
+command tagged ``step=k``, clamped.
+
+``/diagnostics`` also reports, per published topic, how many messages went out
+(``published <topic>``), so a bag's counts can be checked against them, the step of the last
+command accepted (``last_command_step``) and the watchdog's state.
 """
 from __future__ import annotations
 
@@ -66,9 +84,10 @@ from std_msgs.msg import Float64MultiArray
 
 from ..core.arm import JOINT_NAMES
 from ..errors import MessageError
+from . import PLANT_RUNNING
 from .common import (
-    CLOCK_TOPIC, DEFAULT_NAMESPACE, DIAGNOSTICS_QOS, DIAGNOSTICS_TOPIC, JOINT_TOPIC, MODES, STATE_LABEL,
-    STATE_TOPIC, TIP_LABEL, TIP_TOPIC, VOLTAGE_TOPIC, ArrayWire, ClockWire, FaultCounter, Histogram,
+    APPLIED_TOPIC, CLOCK_TOPIC, DEFAULT_NAMESPACE, DIAGNOSTICS_QOS, DIAGNOSTICS_TOPIC, JOINT_TOPIC, MODES,
+    STATE_LABEL, STATE_TOPIC, TIP_LABEL, TIP_TOPIC, VOLTAGE_TOPIC, ArrayWire, ClockWire, FaultCounter, Histogram,
     JointStateWire, PiezoNode, aligned, aligned_empty, check_vector, declare_params, diagnostic_status, load_model,
     param, run_node, set_timer_slack, stamp, stream_qos,
 )
@@ -137,6 +156,8 @@ class Plant(PiezoNode):
         self._pub_joint = self.create_publisher(JointState, JOINT_TOPIC, stream)
         self._pub_clock = self.create_publisher(Clock, CLOCK_TOPIC, stream)
         self._pub_diag = self.create_publisher(DiagnosticArray, DIAGNOSTICS_TOPIC, DIAGNOSTICS_QOS)
+        self._pub_applied = (self.create_publisher(Float64MultiArray, APPLIED_TOPIC, stream)
+                             if p.mode == "realtime" else None)
         self._sub_cmd = self.create_subscription(
             Float64MultiArray, VOLTAGE_TOPIC, self._on_command,
             stream_qos(p.mode, depth=p.qos_depth, subscriber_newest=p.mode == "realtime"), raw=True)
@@ -146,10 +167,12 @@ class Plant(PiezoNode):
         self._wire_tip = ArrayWire(TIP_LABEL, 6)
         self._wire_joint = JointStateWire(JOINT_NAMES, JOINT_FRAME)
         self._wire_clock = ClockWire()
-        self._wire_cmd = ArrayWire(",".join(model.ss.input_names), m)
+        self._wire_cmd = ArrayWire(",".join(model.ss.input_names), m)  # commands in, applied_voltages out
 
         self.faults = FaultCounter(self.get_logger())
+        self.received = 0
         self.accepted = 0
+        self.last_command_step: int | None = None
         self.clamped = 0
         self.late = 0
         self.overruns = 0
@@ -188,9 +211,11 @@ class Plant(PiezoNode):
         ctrl = self._sub_cmd.get_publisher_count() >= 1
         if not self.params.wait_for_recorder:
             return ctrl and self._pub_state.get_subscription_count() >= 1
+        streams = [self._pub_tip, self._pub_joint, self._pub_clock, self._pub_diag]
+        if self._pub_applied is not None:
+            streams.append(self._pub_applied)
         return (ctrl and self._pub_state.get_subscription_count() >= 2
-                and all(pub.get_subscription_count() >= 1
-                        for pub in (self._pub_tip, self._pub_joint, self._pub_clock, self._pub_diag))
+                and all(pub.get_subscription_count() >= 1 for pub in streams)
                 and self.count_subscribers(self._voltage_topic) >= 2)
 
     def _check_ready(self) -> None:
@@ -210,7 +235,7 @@ class Plant(PiezoNode):
         self.running = True
         self._run_started = time.perf_counter()
         self._last_cmd_at = time.monotonic()
-        self.get_logger().info("peers matched: running")
+        self.get_logger().info(PLANT_RUNNING)
         if self.params.mode == "lockstep":
             self._publish_step()
         else:
@@ -261,7 +286,9 @@ class Plant(PiezoNode):
         self.k += 1
 
     def _on_command(self, data: bytes) -> None:
+        """Check one serialized command and apply it (lockstep) or hold it (realtime)."""
         now = time.perf_counter()
+        self.received += 1
         try:
             tag, u = self._wire_cmd.decode(data)
         except MessageError as exc:
@@ -276,6 +303,10 @@ class Plant(PiezoNode):
         if not self.running or self.finished:
             self.faults.report("rejected_unsolicited", f"command tagged step {tag} while no step is running")
             return
+        if self.params.mode == "realtime" and tag is not None and not 0 <= tag <= self.k:
+            self.faults.report("rejected_unsolicited", f"command tagged step {tag}, a step not published "
+                               f"(the last one is {self.k}): not applied")
+            return
         if np.abs(u).max(initial=0.0) > self.limit:
             self.clamped += 1
             u = np.clip(u, -self.limit, self.limit)
@@ -286,6 +317,7 @@ class Plant(PiezoNode):
                 return
             self._awaiting = False
             self.accepted += 1
+            self.last_command_step = tag
             if tag is not None:
                 self.rtt_us.add((now - self._pub_times[tag % RING]) * 1e6)
             if self.n_steps is not None and self.k >= self.n_steps:
@@ -296,6 +328,7 @@ class Plant(PiezoNode):
             return
         # realtime: hold the newest command
         self.accepted += 1
+        self.last_command_step = tag
         self._u = u
         self._last_cmd_at = time.monotonic()
         if self.watchdog_fired:
@@ -330,7 +363,9 @@ class Plant(PiezoNode):
         if self.n_steps is not None and self.k >= self.n_steps:
             self._end()
             return
-        if time.monotonic() - self._last_cmd_at > self.timeout:
+        # the controller is silent when no command came for the timeout while the plant was
+        # listening: a plant catching up after a stall of its own has not read what is waiting
+        if self.listened_at - self._last_cmd_at > self.timeout:
             if not self.watchdog_fired:
                 self.watchdog_fired = True
                 self.watchdog_trips += 1
@@ -339,6 +374,8 @@ class Plant(PiezoNode):
             self._u = self._zero
         self._advance(self._u)
         self._publish_step()
+        if self._pub_applied is not None:
+            self.publish_waiting(self._pub_applied, self._wire_cmd.encode(self.k - 1, self._ubuf))
 
     def _check_lockstep_timeout(self) -> None:
         if self.running and self._awaiting and not self.finished and time.perf_counter() - self._sent_at > self.timeout:
@@ -369,10 +406,12 @@ class Plant(PiezoNode):
         values: dict[str, object] = {
             "mode": self.params.mode, "step": self.k, "sim_time_s": self.k * self.dt, "steps_total":
             self.n_steps if self.n_steps is not None else "unbounded", "overruns": self.overruns,
-            "commands_accepted": self.accepted, "commands_rejected": self.faults.total(),
+            "commands_received": self.received, "commands_accepted": self.accepted,
+            "commands_rejected": self.faults.total(),
             "commands_clamped": self.clamped, "commands_late": self.late,
             "watchdog": "fired" if self.watchdog_fired else "ok", "watchdog_trips": self.watchdog_trips,
             "command_timeout_s": self.timeout,
+            "last_command_step": "none" if self.last_command_step is None else self.last_command_step,
         }
         for kind in ("wrong_length", "nan", "inf", "stale", "unsolicited", "undecodable"):
             values[f"rejected_{kind}"] = self.faults.counts.get(f"rejected_{kind}", 0)
@@ -389,6 +428,7 @@ class Plant(PiezoNode):
         values.update({"round_trip_p50_us": self.rtt_us.percentile(50), "round_trip_p99_us":
                        self.rtt_us.percentile(99), "round_trip_max_us": self.rtt_us.max_us,
                        "round_trips": self.rtt_us.count})
+        values.update({f"published {topic}": n for topic, n in sorted(self.published_counts().items())})
         return values
 
     def _publish_diagnostics(self) -> None:

@@ -18,13 +18,17 @@ def main(args: list[str] | None = None) -> int:
     from rclpy.utilities import remove_ros_args
 
     from ..tools.replay import add_arguments, run_from_args
+    from .common import ros_arguments_error
 
     argv = list(sys.argv if args is None else args)
     parser = argparse.ArgumentParser(prog="replay", description="Republish a recorded bag (like ros2 bag play).")
     add_arguments(parser)
-    parsed = parser.parse_args(remove_ros_args(argv)[1:])
     try:
-        return run_from_args(parsed, ros_args=argv)
+        try:
+            own = remove_ros_args(argv)
+        except Exception as exc:  # noqa: BLE001 -- rcl refuses a bad --ros-args with a bare RCLError
+            raise ros_arguments_error(exc) from None
+        return run_from_args(parser.parse_args(own[1:]), ros_args=argv)
     except PiezoarmError as exc:
         print(f"replay: error: {exc}", file=sys.stderr)
         return exc.exit_code
