@@ -82,20 +82,30 @@ PROFILE_ENV = ("FASTRTPS_DEFAULT_PROFILES_FILE", "FASTDDS_DEFAULT_PROFILES_FILE"
 
 # --------------------------------------------------------------------------- domains
 
+def _last_claimed(domain_id: int) -> float:
+    """When a domain's lock file was last claimed (its mtime; 0 if never)."""
+    try:
+        return (LOCK_DIR / f"{domain_id}.lock").stat().st_mtime
+    except OSError:
+        return 0.0
+
+
 class DomainLease:
     """An exclusive claim on a ROS domain id among the runs of this machine.
 
     The claim is an ``flock`` on ``LOCK_DIR/<id>.lock``, held until :meth:`release` (or the
     process ends, even by SIGKILL), so concurrent ``piezoarm sim`` runs and test sessions never
     share a domain. With ``domain_id`` given, that id is claimed (:class:`ConfigError` if another
-    run holds it); otherwise the first free one in :data:`DOMAIN_IDS`.
+    run holds it); otherwise the free one in :data:`DOMAIN_IDS` claimed least recently.
     """
 
     def __init__(self, domain_id: int | None = None) -> None:
         LOCK_DIR.mkdir(parents=True, exist_ok=True)
         if domain_id is not None and not 0 <= domain_id <= 232:
             raise ConfigError(f"--domain-id: {domain_id} is not allowed (allowed: 0 to 232)")
-        candidates = [domain_id] if domain_id is not None else list(DOMAIN_IDS)
+        # least recently claimed first: a domain just given back may still have the last run's
+        # nodes on it for a few seconds (a killed launcher's children exit after it)
+        candidates = [domain_id] if domain_id is not None else sorted(DOMAIN_IDS, key=_last_claimed)
         for candidate in candidates:
             fh = open(LOCK_DIR / f"{candidate}.lock", "a+")  # noqa: SIM115 -- held for the lease
             try:
