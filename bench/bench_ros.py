@@ -57,62 +57,62 @@ N_STATE, N_CMD = 76, 5
 # --------------------------------------------------------------------------- helpers run as child processes
 
 def _role_pingpong(role: str, steps: int) -> int:
-    """One side of the bare ping-pong (``ping`` drives, ``pong`` answers), as the nodes loop."""
+    """One side of the bare ping-pong (``ping`` drives, ``pong`` answers), with the nodes' own
+    machinery: a :class:`PiezoNode` whose input is a direct subscription, the same spin loop
+    (:func:`spin_until_deadline`, ``EventsExecutor`` for the rest), the same CDR layouts
+    (``ArrayWire``) and QoS; only the model, the other topics and the recorder are missing."""
     import rclpy
     from rclpy.context import Context
-    from rclpy.node import Node
     from std_msgs.msg import Float64MultiArray
 
-    from piezoarm_ros.nodes.common import as_doubles, float_array, make_executor, set_step, step_of, stream_qos
+    from piezoarm_ros.nodes.common import STATE_LABEL, ArrayWire, PiezoNode, make_executor, stream_qos
 
     import numpy as np
 
     ctx = Context()
     rclpy.init(args=[], context=ctx)
-    node = Node(f"bench_{role}", context=ctx)
+    node = PiezoNode(f"bench_{role}", context=ctx)
     qos = stream_qos("lockstep")
     ex = make_executor(ctx)
     ex.add_node(node)
-    out = float_array("X=[q,qdot]" if role == "ping" else "patch_e2,patch_e4,patch_e6,patch_e8,patch_e10",
-                      N_STATE if role == "ping" else N_CMD)
-    pub = node.create_publisher(Float64MultiArray, "ping" if role == "ping" else "pong", qos)
+    state_wire = ArrayWire(STATE_LABEL, N_STATE)
+    cmd_wire = ArrayWire("patch_e2,patch_e4,patch_e6,patch_e8,patch_e10", N_CMD)
     x = np.linspace(0.0, 1.0, N_STATE)
-    state = {"k": 0, "t0": 0.0}
+    st = {"k": 0, "t0": 0.0}
 
     if role == "pong":
-        def answer(msg: Float64MultiArray) -> None:
-            out.data = as_doubles(np.frombuffer(msg.data, dtype=np.float64)[:N_CMD])
-            set_step(out, step_of(msg))
-            pub.publish(out)
+        pub = node.create_publisher(Float64MultiArray, "pong", qos)
 
-        node.create_subscription(Float64MultiArray, "ping", answer, qos)
+        def answer(data: bytes) -> None:
+            tag, values = state_wire.decode(data)
+            pub.publish(cmd_wire.encode(tag or 0, values[:N_CMD]))
+
+        node.create_direct_subscription(Float64MultiArray, "ping", answer, qos)
         try:
             while ctx.ok():
-                ex.spin_once(timeout_sec=0.1)
+                node.spin_pass(ex)
         except Exception:  # noqa: BLE001 -- ended by the parent
             pass
         return 0
 
-    def send() -> None:
-        out.data = as_doubles(x)
-        set_step(out, state["k"])
-        pub.publish(out)
+    pub = node.create_publisher(Float64MultiArray, "ping", qos)
 
-    def back(msg: Float64MultiArray) -> None:
-        state["k"] += 1
-        if state["k"] == 200:
-            state["t0"] = time.perf_counter()  # after a warm-up
-        if state["k"] <= steps + 200:
-            send()
+    def back(data: bytes) -> None:
+        cmd_wire.decode(data)
+        st["k"] += 1
+        if st["k"] == 200:
+            st["t0"] = time.perf_counter()  # after a warm-up
+        if st["k"] <= steps + 200:
+            pub.publish(state_wire.encode(st["k"], x))
 
-    sub = node.create_subscription(Float64MultiArray, "pong", back, qos)
+    sub = node.create_direct_subscription(Float64MultiArray, "pong", back, qos)
     while pub.get_subscription_count() < 1 or sub.get_publisher_count() < 1:
         ex.spin_once(timeout_sec=0.02)
     time.sleep(0.3)
-    send()
-    while state["k"] <= steps + 200:
-        ex.spin_once(timeout_sec=1.0)
-    print(f"RATE {steps / (time.perf_counter() - state['t0']):.1f}", flush=True)
+    pub.publish(state_wire.encode(0, x))
+    while st["k"] <= steps + 200:
+        node.spin_pass(ex)
+    print(f"RATE {steps / (time.perf_counter() - st['t0']):.1f}", flush=True)
     node.destroy_node()
     rclpy.try_shutdown(context=ctx)
     return 0
@@ -198,6 +198,28 @@ def lockstep_rate(steps: int, work: Path, tag: str, params: dict[str, dict[str, 
     result = run_sim(CONFIG, out, duration_s=steps * 1e-3, mode="lockstep", log=None, params=params, timeout_s=600)
     diag = last_status(out, "plant")
     return float(diag["steps_per_s"]), result.counts
+
+
+def lockstep_rate_unrecorded(steps: int) -> float:
+    """Steps/s of plant and controller in lockstep without a recorder (the plant's final line)."""
+    from piezoarm_ros.launch import nodes_params_file
+
+    with DomainLease() as lease:
+        env = ros_env(lease.domain_id)
+        params = nodes_params_file()
+        ctrl = subprocess.Popen(node_command("controller", {"config": str(CONFIG)}, params_file=params), env=env,
+                                stdout=subprocess.DEVNULL, stderr=subprocess.DEVNULL)
+        try:
+            res = subprocess.run(node_command("plant", {"config": str(CONFIG), "duration_s": steps * 1e-3},
+                                              params_file=params), env=env, capture_output=True, text=True,
+                                 timeout=600)
+        finally:
+            ctrl.terminate()
+            ctrl.wait(timeout=30)
+    m = re.search(r"\((\d+) steps/s\)", res.stdout + res.stderr)
+    if not m:
+        raise RuntimeError(f"unrecorded lockstep run failed: {res.stderr[-2000:]}")
+    return float(m.group(1))
 
 
 def realtime_run(seconds: float, work: Path) -> dict[str, Any]:
@@ -354,13 +376,14 @@ def main() -> int:
         work = Path(tmp)
         say(f"## Lockstep ({args.steps} steps per run, {args.repeat} interleaved repetitions)")
         say()
-        pp, rec1, rec10 = [], [], []
+        pp, rec1, rec10, bare = [], [], [], []
         counts: dict[str, int] = {}
-        for _ in range(args.repeat):  # each repetition: ping-pong, then the stack twice, back to back
+        for _ in range(args.repeat):  # each repetition: ping-pong, then the stack three times, back to back
             pp.append(pingpong_rate(args.steps))
             rate, counts = lockstep_rate(args.steps, work, "clock1")
             rec1.append(rate)
             rec10.append(lockstep_rate(args.steps, work, "clock10", {"plant": {"clock_every": 10}})[0])
+            bare.append(lockstep_rate_unrecorded(args.steps))
         med = statistics.median
 
         def ratios(xs: list[float]) -> list[float]:
@@ -369,10 +392,11 @@ def main() -> int:
         say("| loop | steps/s, median | each repetition | ratio to the ping-pong of the same repetition, "
             "median (each) |")
         say("|---|---|---|---|")
-        say(f"| bare ping-pong, 2 processes (76 + 5 doubles, EventsExecutor) | {med(pp):.0f} | "
-            f"{', '.join(f'{v:.0f}' for v in pp)} | 1 |")
+        say(f"| bare ping-pong, 2 processes (76 + 5 doubles; the nodes' direct subscriptions and spin loop) | "
+            f"{med(pp):.0f} | {', '.join(f'{v:.0f}' for v in pp)} | 1 |")
         for label, xs in (("stack + recorder, /clock every step (default)", rec1),
-                          ("stack + recorder, /clock every 10 steps", rec10)):
+                          ("stack + recorder, /clock every 10 steps", rec10),
+                          ("stack without a recorder (plant + controller)", bare)):
             say(f"| {label} | {med(xs):.0f} | {', '.join(f'{v:.0f}' for v in xs)} | **{med(ratios(xs)):.2f}** "
                 f"({', '.join(f'{r:.2f}' for r in ratios(xs))}) |")
         say()

@@ -356,13 +356,23 @@ def test_recorder_alone_records_a_topic(start_node: Any, ros_context: Any, tmp_p
     pub = probe.create_publisher(Float64MultiArray, f"{NS}/tip_state", 10)
     _spin_until(ros_context, probe, lambda: pub.get_subscription_count() >= 1)
     time.sleep(0.3)
+    sent: list[tuple[int, int]] = []  # wall clock just before and just after each publish (ns)
     for i in range(5):
+        before = time.time_ns()
         pub.publish(Float64MultiArray(data=[float(i)]))
+        sent.append((before, time.time_ns()))
+        time.sleep(0.02)
     time.sleep(0.5)
     assert recorder.stop() == 0
     probe.destroy_node()
     with BagReader(out) as reader:
-        assert [list(reader.decode(m).data) for m in reader.messages()] == [[float(i)] for i in range(5)]
+        got = list(reader.messages())
+        assert [list(reader.decode(m).data) for m in got] == [[float(i)] for i in range(5)]
+    # as rosbag2: publish time = when it was sent (inside the probe's publish call), log time =
+    # when DDS received it, later; both on the wall clock
+    for msg, (before, after) in zip(got, sent):
+        assert before <= msg.publish_time_ns <= after <= msg.log_time_ns or (
+            before <= msg.publish_time_ns <= msg.log_time_ns), (before, msg.publish_time_ns, after, msg.log_time_ns)
 
 
 # --------------------------------------------------------------------------- in-process behaviour
@@ -402,7 +412,7 @@ def test_plant_rejects_bad_commands_and_keeps_stepping(ros_context: Any) -> None
     deadline = time.monotonic() + 30
     while plant.exit_code is None:
         assert time.monotonic() < deadline, plant.diagnostics_values()
-        ex.spin_once(timeout_sec=0.05)
+        plant.spin_pass(ex)  # the plant's own loop: it takes its commands itself
     values = plant.diagnostics_values()
     assert plant.exit_code == 0 and plant.k == 10
     assert values["commands_accepted"] == 11 and values["commands_clamped"] == 11
@@ -434,7 +444,7 @@ def test_lockstep_plant_gives_up_on_a_silent_controller(ros_context: Any) -> Non
     deadline = time.monotonic() + 30
     while plant.exit_code is None:
         assert time.monotonic() < deadline
-        ex.spin_once(timeout_sec=0.05)
+        plant.spin_pass(ex)
     assert plant.exit_code == 1 and plant.k == 0
     assert errors and "no command answering step 0" in errors[-1]
     plant.destroy_node()

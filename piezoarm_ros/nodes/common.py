@@ -587,6 +587,107 @@ class Histogram:
 
 # --------------------------------------------------------------------------- running
 
+HOUSEKEEPING_S = 0.005
+
+
+class DirectSubscription:
+    """A raw subscription of a node that the node takes from itself, outside the executor.
+
+    It is an rcl subscription of the node (it shows in the graph and in ``ros2 node info`` under
+    the node, its topic resolved with the node's namespace and remappings) that is not one of
+    ``node.subscriptions``, so no executor sees it: the node's spin loop
+    (:func:`spin_until_deadline`) waits on it in an rcl wait set (:class:`DirectInputs`) and takes
+    the CDR bytes itself. The 7.1.x ``EventsExecutor`` costs 50-90 µs per ``spin_once`` and one
+    wake-up per message; on the per-step topics that halved the lockstep rate.
+
+    ``callback(data)`` (or ``callback(data, info)`` with ``with_info``: rmw's ``MessageInfo``
+    dict, ``source_timestamp`` and ``received_timestamp`` in ns) gets each message's bytes.
+    """
+
+    def __init__(self, node: Node, msg_type: type, topic: str, qos: QoSProfile,
+                 callback: Callable[..., None], *, with_info: bool = False) -> None:
+        from rclpy.type_support import check_is_valid_msg_type
+
+        check_is_valid_msg_type(msg_type)  # imports the type support
+        with node.handle:
+            self.handle = _rclpy.Subscription(node.handle, msg_type, topic, qos.get_c_qos_profile())
+        self.msg_type = msg_type
+        self.qos = qos
+        self.callback = callback
+        self.with_info = with_info
+        self.topic_name: str = self.handle.get_topic_name()
+
+    def get_publisher_count(self) -> int:
+        """Publishers matched with this subscription."""
+        with self.handle:
+            return self.handle.get_publisher_count()
+
+    def take(self) -> tuple[bytes, dict[str, Any]] | None:
+        """The next message (bytes, MessageInfo) or None."""
+        with self.handle:
+            return self.handle.take_message(self.msg_type, True)
+
+    def dispatch(self, limit: int = 1_000_000) -> int:
+        """Take what has arrived (at most ``limit`` messages) and hand each to the callback."""
+        n = 0
+        while n < limit:
+            with self.handle:
+                got = self.handle.take_message(self.msg_type, True)
+            if got is None:
+                break
+            n += 1
+            if self.with_info:
+                self.callback(got[0], got[1])
+            else:
+                self.callback(got[0])
+        return n
+
+    def destroy(self) -> None:
+        self.handle.destroy_when_not_in_use()
+
+
+class DirectInputs:
+    """The :class:`DirectSubscription`-s of a node and the rcl wait set the node blocks on."""
+
+    def __init__(self, context: Context) -> None:
+        self._context = context
+        self._subs: list[DirectSubscription] = []
+        self._wait_set: Any = None
+
+    def __bool__(self) -> bool:
+        return bool(self._subs)
+
+    def __iter__(self) -> typing.Iterator[DirectSubscription]:
+        return iter(list(self._subs))
+
+    def add(self, sub: DirectSubscription) -> None:
+        self._subs.append(sub)
+        self._wait_set = None  # sized on the next wait
+
+    def dispatch(self) -> int:
+        """Take and handle what has arrived on every input; how many messages that was."""
+        return sum(sub.dispatch() for sub in self._subs)
+
+    def wait(self, timeout_s: float) -> None:
+        """Block until a message is waiting on any input, or ``timeout_s`` passed."""
+        if not self._subs:
+            time.sleep(max(timeout_s, 0.0))
+            return
+        if self._wait_set is None:
+            self._wait_set = _rclpy.WaitSet(len(self._subs), 0, 0, 0, 0, 0, self._context.handle)
+        ws = self._wait_set
+        ws.clear_entities()
+        for sub in self._subs:
+            ws.add_subscription(sub.handle)
+        ws.wait(max(int(timeout_s * 1e9), 0))
+
+    def destroy(self) -> None:
+        for sub in self._subs:
+            sub.destroy()
+        self._subs.clear()
+        self._wait_set = None
+
+
 class PiezoNode(Node):
     """A Node that can ask its ``main()`` to stop with an exit code (:meth:`finish`)."""
 
@@ -599,9 +700,27 @@ class PiezoNode(Node):
     """When the spin loop last started handling what arrived (``time.monotonic()`` s): a node
     behind its deadlines (catching up after a stall of its own) has not read what is waiting."""
 
+    housekeeping_s: float = HOUSEKEEPING_S
+    """How often the spin loop lets the executor run (timers, parameter services) while the node
+    waits on its direct inputs (s)."""
+
     def __init__(self, node_name: str, **kwargs: Any) -> None:
         super().__init__(node_name, **kwargs)
         self._published: dict[Any, int] = {}  # messages sent by publish_waiting, per publisher
+        self.inputs = DirectInputs(self.context)
+        self.housekeeping_due = -math.inf
+
+    def create_direct_subscription(self, msg_type: type, topic: str, callback: Callable[..., None],
+                                   qos: QoSProfile, *, with_info: bool = False) -> DirectSubscription:
+        """A raw subscription of this node that its spin loop takes from itself (:class:`DirectSubscription`)."""
+        sub = DirectSubscription(self, msg_type, topic, qos, callback, with_info=with_info)
+        self.inputs.add(sub)
+        return sub
+
+    def destroy_node(self) -> None:
+        """Destroy the direct subscriptions, then the node."""
+        self.inputs.destroy()
+        super().destroy_node()
 
     def deadline(self) -> float | None:
         """When :meth:`on_deadline` is due next (``time.perf_counter()`` s), or None."""
@@ -702,24 +821,40 @@ def make_executor(context: Context) -> Any:
 def spin_until_deadline(node: PiezoNode, executor: Any) -> None:
     """One pass of the spin loop: handle what arrives, and call the node's deadline on time.
 
-    Sleeps in ``spin_once`` (handling what arrives) until ``busy_wait_s`` before the deadline,
-    then waits actively on the clock, so the deadline is met within a few µs instead of the
-    wake-up latency of a sleep (50-300 µs here; even ``spin_once(0)`` takes about 50 µs).
-    Messages arriving in that last stretch are handled right after the deadline.
+    The node's per-step inputs are :class:`DirectSubscription`-s: the loop takes what has arrived
+    on them, and otherwise waits on them in an rcl wait set (no executor wake-up in between: a
+    blocked ``EventsExecutor.spin_once`` costs 50-90 µs a call in the 7.1.x wheels, a wait set
+    wake-up a few µs). Every ``node.housekeeping_s`` the executor runs once without waiting
+    (timers, parameter services, the callbacks of any other node it holds). A node without
+    direct inputs sleeps in the executor instead.
+
+    With a deadline (the realtime tick) the loop waits until ``busy_wait_s`` before it, then
+    polls the inputs and the clock actively, so the deadline is met within a few µs instead of
+    the wake-up latency of a sleep.
     """
+    now = time.perf_counter()
+    if now >= node.housekeeping_due:
+        node.housekeeping_due = now + node.housekeeping_s
+        executor.spin_once(timeout_sec=0.0)
+        now = time.perf_counter()
+    if node.inputs.dispatch():
+        return
     due = node.deadline()
-    if due is None:
-        node.listened_at = time.monotonic()
-        executor.spin_once(timeout_sec=SPIN_PERIOD_S)
-        return
-    remaining = due - time.perf_counter()
-    if remaining > node.busy_wait_s:
-        node.listened_at = time.monotonic()
-        executor.spin_once(timeout_sec=min(remaining - node.busy_wait_s, SPIN_PERIOD_S))
-        return
-    while time.perf_counter() < due:
-        pass
-    node.on_deadline()
+    limit = max(node.housekeeping_due - now, 0.0)
+    if due is not None:
+        remaining = due - now
+        if remaining <= node.busy_wait_s:
+            while time.perf_counter() < due:
+                node.inputs.dispatch()
+            node.on_deadline()
+            return
+        limit = min(limit, remaining - node.busy_wait_s)
+    node.listened_at = time.monotonic()
+    if node.inputs:
+        node.inputs.wait(limit)
+        node.inputs.dispatch()
+    else:
+        executor.spin_once(timeout_sec=min(limit, SPIN_PERIOD_S) if due is not None else SPIN_PERIOD_S)
 
 
 def set_timer_slack(seconds: float) -> None:

@@ -70,9 +70,9 @@ class Controller(PiezoNode):
         self._wire_state = ArrayWire(STATE_LABEL, model.n_states)
         self._wire_cmd = ArrayWire(self._label, model.n_patches)
         self._pub = self.create_publisher(Float64MultiArray, VOLTAGE_TOPIC, stream_qos(p.mode, depth=p.qos_depth))
-        self._sub = self.create_subscription(
+        self._sub = self.create_direct_subscription(
             Float64MultiArray, STATE_TOPIC, self._on_state,
-            stream_qos(p.mode, depth=p.qos_depth, subscriber_newest=p.mode == "realtime"), raw=True)
+            stream_qos(p.mode, depth=p.qos_depth, subscriber_newest=p.mode == "realtime"))
         self._pub_diag = self.create_publisher(DiagnosticArray, DIAGNOSTICS_TOPIC, DIAGNOSTICS_QOS)
         self.create_timer(p.diagnostics_period_s, self._publish_diagnostics)
         self.add_on_set_parameters_callback(self._on_parameters)

@@ -158,9 +158,9 @@ class Plant(PiezoNode):
         self._pub_diag = self.create_publisher(DiagnosticArray, DIAGNOSTICS_TOPIC, DIAGNOSTICS_QOS)
         self._pub_applied = (self.create_publisher(Float64MultiArray, APPLIED_TOPIC, stream)
                              if p.mode == "realtime" else None)
-        self._sub_cmd = self.create_subscription(
+        self._sub_cmd = self.create_direct_subscription(
             Float64MultiArray, VOLTAGE_TOPIC, self._on_command,
-            stream_qos(p.mode, depth=p.qos_depth, subscriber_newest=p.mode == "realtime"), raw=True)
+            stream_qos(p.mode, depth=p.qos_depth, subscriber_newest=p.mode == "realtime"))
         self._voltage_topic = self._sub_cmd.topic_name
         # messages go out and come in as CDR bytes of fixed layouts (common.ArrayWire)
         self._wire_state = ArrayWire(STATE_LABEL, n)

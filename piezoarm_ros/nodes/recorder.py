@@ -6,13 +6,15 @@ namespace), or, when it is empty, every topic under the node's namespace plus ``
 topics appearing later are recorded too. Each topic is subscribed with ``raw=True`` (the CDR
 bytes as they came from DDS: no decode, no re-encode) with the reliability and durability its
 publisher offers and KEEP_ALL history, and written with :class:`piezoarm_ros.bag.BagWriter`
-together with that offered QoS. Log time is the receive time (wall clock, ns); the publish time
-is the same (the EventsExecutor of the 7.1.x wheels cannot hand raw messages with their
-``MessageInfo``).
+together with that offered QoS. As in rosbag2, a message's log time is when DDS received it and
+its publish time when it was sent (rmw's ``MessageInfo`` ``received_timestamp`` and
+``source_timestamp``, wall clock, ns).
 
-The recorder takes what has arrived every ``batch_period_s`` (5 ms) in one batch rather than
-waking for each message: on a small machine that leaves the CPU to the control loop (the
-readers' KEEP_ALL queues hold the batch). The launcher also runs it at a lower priority (nice).
+The subscriptions are the node's :class:`~piezoarm_ros.nodes.common.DirectSubscription`-s: the
+recorder takes what has arrived every ``batch_period_s`` (5 ms) in one batch, straight from the
+rcl subscriptions (no executor call, no wake-up per message; the readers' KEEP_ALL queues hold
+the batch), and writes the batch in receive-time order. On a small machine that leaves the CPU
+to the control loop. The launcher also runs it at a lower priority (nice).
 
 On SIGINT or SIGTERM the recorder goes on taking messages until none came for ``drain_s`` (at
 most ``drain_limit_s``), so that nothing that reached it is lost, finishes the bag (MCAP summary, ``metadata.yaml``) and prints
@@ -84,7 +86,7 @@ class Recorder(PiezoNode):
         self._closed = False
         ns = self.get_namespace().rstrip("/")
         self._prefix = ns + "/"
-        self._events = 0  # timer runs (so that a batch pass of only timers also counts as work)
+        self._batch: list[tuple[int, str, bytes, int]] = []  # (received ns, topic, data, sent ns)
         self.create_timer(p.scan_period_s, self._scan)
         self._scan()
         what = ", ".join(self._wanted) if self._wanted else f"every topic under {self._prefix}, /clock, /diagnostics"
@@ -97,7 +99,6 @@ class Recorder(PiezoNode):
 
     def _scan(self) -> None:
         """Subscribe to every wanted topic that has a publisher and is not recorded yet."""
-        self._events += 1
         for topic, types in self.get_topic_names_and_types():
             if topic in self._subs or topic in self._skipped or not self._wants(topic):
                 continue
@@ -115,8 +116,8 @@ class Recorder(PiezoNode):
             except (BagError, ImportError, AttributeError, ValueError) as exc:
                 self._skip(topic, str(exc))
                 continue
-            self._subs[topic] = self.create_subscription(
-                cls, topic, partial(self._on_message, topic), subscriber_qos_for(offered), raw=True)
+            self._subs[topic] = self.create_direct_subscription(
+                cls, topic, partial(self._on_message, topic), subscriber_qos_for(offered), with_info=True)
             self.get_logger().info(f"recording {topic} ({msg_type}, {offered.reliability.name.lower()}, "
                                    f"{offered.durability.name.lower()})")
 
@@ -124,10 +125,20 @@ class Recorder(PiezoNode):
         self._skipped.add(topic)
         self.get_logger().warning(f"not recording {topic}: {why}")
 
-    def _on_message(self, topic: str, data: bytes) -> None:
-        now = time.time_ns()
-        self._writer.write(topic, data, now, now)
-        self.received += 1
+    def _on_message(self, topic: str, data: bytes, info: dict[str, Any]) -> None:
+        received = info.get("received_timestamp") or time.time_ns()
+        self._batch.append((received, topic, data, info.get("source_timestamp") or received))
+
+    def _write_batch(self) -> None:
+        """Write what the last takes collected, in receive-time order."""
+        batch = self._batch
+        if not batch:
+            return
+        batch.sort(key=lambda entry: entry[0])
+        for received, topic, data, sent in batch:
+            self._writer.write(topic, data, received, sent)
+        self.received += len(batch)
+        batch.clear()
 
     @property
     def counts(self) -> dict[str, int]:
@@ -135,31 +146,26 @@ class Recorder(PiezoNode):
         return dict(self._writer.counts)
 
     def spin_pass(self, executor: Any) -> None:
-        """Sleep ``batch_period_s``, then take every message that has arrived."""
+        """Let the executor run (the topic scan), sleep ``batch_period_s`` (0: wait for a message),
+        then take and write every message that has arrived."""
+        executor.spin_once(timeout_sec=0.0)
         period = self.params.batch_period_s
-        if period <= 0:
-            executor.spin_once(timeout_sec=0.1)
-            return
-        time.sleep(period)
-        self._take_all(executor)
-
-    def _take_all(self, executor: Any, limit: int = 100_000) -> None:
-        """Run callbacks until a pass runs none (bounded by ``limit``)."""
-        for _ in range(limit):
-            before = self.received + self._events
-            executor.spin_once(timeout_sec=0.0)
-            if self.received + self._events == before:
-                return
+        if period > 0:
+            time.sleep(period)
+        else:
+            self.inputs.wait(0.05)
+        self.inputs.dispatch()
+        self._write_batch()
 
     def on_stop_requested(self, executor: Any) -> None:
         """Take what has arrived: until no message came for ``drain_s``, at most ``drain_limit_s``."""
         deadline = time.monotonic() + self.params.drain_limit_s
         quiet_since = time.monotonic()
-        seen = self.received
         while time.monotonic() < deadline and time.monotonic() - quiet_since < self.params.drain_s:
-            executor.spin_once(timeout_sec=0.02)
-            if self.received != seen:
-                seen, quiet_since = self.received, time.monotonic()
+            self.inputs.wait(0.02)
+            if self.inputs.dispatch():
+                quiet_since = time.monotonic()
+            self._write_batch()
 
     def close(self) -> None:
         """Finish the bag and print the counts per topic (stdout)."""
@@ -167,6 +173,8 @@ class Recorder(PiezoNode):
             return
         self._closed = True
         super().close()
+        self.inputs.dispatch()
+        self._write_batch()
         counts = self._writer.close()
         total = sum(counts.values())
         lines = [f"recorder: {total} messages in {self.params.output}"]
