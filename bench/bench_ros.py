@@ -42,9 +42,16 @@ CONFIG = REPO / "config" / "testbed.yaml"
 NOTES = (
     "## Reading these numbers",
     "",
-    "- The machine is a 2-vCPU VM shared with other work: the ping-pong's own rate moves by tens of percent "
-    "from one repetition to the next, hence the ratio within each repetition. The absolute 4 kHz target needs a "
-    "ping-pong well above 4 kHz, which this machine gives only when idle.",
+    "- The machine is a 2-vCPU VM: the ping-pong's own rate moves by tens of percent from one repetition to the "
+    "next, hence the ratio within each repetition. The ping-pong uses the nodes' own input path (direct rcl "
+    "subscriptions and wait set, see `piezoarm_ros.nodes.common.spin_until_deadline`); through "
+    "`EventsExecutor.spin_once` the same exchange ran at 2.3-3.3 kHz, which is what the stack's ratio of 0.77 in "
+    "the previous results was measured against. What separates the stack from it is CPU: per step the plant "
+    "also steps the model and publishes three more topics (stack without a recorder: about 0.7 of the "
+    "ping-pong), and the recorder takes five messages per step on the same two cores (with it: about 0.45). "
+    "Publishing those three topics in bursts of 10 or 50 steps did not change the rate (measured, not kept).",
+    "- Round trip: one exchange of the bare ping-pong takes 1/rate on average (about 220 µs at 4.5 kHz), "
+    "already above the 200 µs p50 target, before the controller's work and the recorder's share of the cores.",
     "- Realtime timing cannot be better than the machine's floor, measured just before with a plain Python "
     "loop: the long stalls (tens of ms) are the VM's, and the same loop under SCHED_FIFO sees them too.",
     "- Recorder throughput: the flood uses the plant's realtime QoS (RELIABLE, KEEP_LAST 1000 per topic), so "

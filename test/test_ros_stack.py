@@ -371,8 +371,8 @@ def test_recorder_alone_records_a_topic(start_node: Any, ros_context: Any, tmp_p
     # as rosbag2: publish time = when it was sent (inside the probe's publish call), log time =
     # when DDS received it, later; both on the wall clock
     for msg, (before, after) in zip(got, sent):
-        assert before <= msg.publish_time_ns <= after <= msg.log_time_ns or (
-            before <= msg.publish_time_ns <= msg.log_time_ns), (before, msg.publish_time_ns, after, msg.log_time_ns)
+        assert before <= msg.publish_time_ns <= after, (before, msg.publish_time_ns, after)
+        assert msg.publish_time_ns <= msg.log_time_ns
 
 
 # --------------------------------------------------------------------------- in-process behaviour
