@@ -210,6 +210,11 @@ def test_decay_rate_and_settling_of_a_known_envelope() -> None:
     d = amp * np.exp(-sigma * t) * np.cos(omega * t)
     assert rep.decay_rate(t, d) == pytest.approx(sigma, rel=0.02)
     assert rep.decay_rate(t, amp * np.cos(omega * t)) == pytest.approx(0.0, abs=1e-3)
+    assert rep.decay_fit(t, d)[1] > 0.99
+    # two undamped modes beating (one full beat over the record): no exponential, no rate
+    beat = amp * (np.cos(omega * t) + np.cos(omega * (1 + 1 / (1.7 * 12)) * t))
+    sigma_beat, r2_beat = rep.decay_fit(t, beat)
+    assert r2_beat < rep.DECAY_MIN_R2 and rep.decay_rate(t, beat) is None
     band = 0.01
     settle = rep.settling_time(t, d, band)
     envelope_time = math.log(amp / band) / sigma

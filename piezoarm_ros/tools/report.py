@@ -24,8 +24,9 @@ overlaid, and a panel of the patch voltages of the controlled runs.
   settled by the end of the record;
 - the decay rate ``σ`` (1/s) in X and Y, the displacement envelope decaying as ``e^{-σ t}``: the
   peak ``|d|`` of each period of the dominant oscillation (from the spectrum), and the
-  least-squares line through their logarithms against time (for an undamped run it measures
-  the beating of the modes over the record, a few hundredths per second for the testbed).
+  least-squares line through their logarithms against time, with its R²; the rate is left out
+  (``-``, ``null``) when R² < 0.5: the envelope is then not exponential (an undamped run's beating
+  modes, which a line would report as a spurious rate of a few hundredths per second).
 
 Errors (a missing, empty, truncated, corrupt or non-MCAP bag; a bag without the two topics) are
 a :class:`~piezoarm_ros.errors.BagError`: one line, exit code 2.
@@ -262,15 +263,37 @@ def envelope_peaks(t: np.ndarray, d: np.ndarray) -> tuple[np.ndarray, np.ndarray
     return t[idx], np.abs(d[idx])
 
 
-def decay_rate(t: np.ndarray, d: np.ndarray) -> float | None:
-    """``σ`` (1/s) of the fit ``ln peak = c - σ t`` over :func:`envelope_peaks`; None with fewer
-    than three peaks."""
+DECAY_MIN_R2 = 0.5
+"""A decay rate is reported only when the exponential explains at least this share of the
+variation of the log envelope (or the envelope is flat, :data:`DECAY_FLAT`)."""
+DECAY_FLAT = 0.05
+"""Standard deviation of ``ln peak`` below which the envelope counts as flat (σ ≈ 0 is then the answer)."""
+
+
+def decay_fit(t: np.ndarray, d: np.ndarray) -> tuple[float, float] | None:
+    """``(σ, R²)`` of the least-squares fit ``ln peak = c - σ t`` over :func:`envelope_peaks`
+    (``R²`` = 1 for a flat envelope); None with fewer than three peaks."""
     tp, peaks = envelope_peaks(t, d)
     keep = peaks > 0
     if np.count_nonzero(keep) < 3:
         return None
-    slope, _ = np.polyfit(tp[keep], np.log(peaks[keep]), 1)
-    return float(-slope)
+    x, y = tp[keep], np.log(peaks[keep])
+    slope, intercept = np.polyfit(x, y, 1)
+    ss_tot = float(np.sum((y - y.mean()) ** 2))
+    if float(np.std(y)) < DECAY_FLAT or ss_tot == 0.0:
+        return float(-slope), 1.0
+    ss_res = float(np.sum((y - (intercept + slope * x)) ** 2))
+    return float(-slope), 1.0 - ss_res / ss_tot
+
+
+def decay_rate(t: np.ndarray, d: np.ndarray) -> float | None:
+    """``σ`` (1/s) of :func:`decay_fit`, or None when there are fewer than three peaks or the
+    envelope is not exponential (``R² <`` :data:`DECAY_MIN_R2`: e.g. the beating of undamped
+    modes, which a line through the log peaks would report as a spurious rate)."""
+    fit = decay_fit(t, d)
+    if fit is None or fit[1] < DECAY_MIN_R2:
+        return None
+    return fit[0]
 
 
 def parse_window(text: str) -> tuple[float, float]:
@@ -365,6 +388,8 @@ def build_report(runs: list[RecordedRun], windows: list[tuple[float, float]] | N
             "settling_time_y_s": settling_time(run.t, d[:, 1], band),
             "decay_rate_x_per_s": decay_rate(run.t, d[:, 0]),
             "decay_rate_y_per_s": decay_rate(run.t, d[:, 1]),
+            "decay_fit_r2_x": (decay_fit(run.t, d[:, 0]) or (None, None))[1],
+            "decay_fit_r2_y": (decay_fit(run.t, d[:, 1]) or (None, None))[1],
             "windows": [],
         }
         for k, ws in enumerate(stats[id(run)]):
@@ -410,13 +435,16 @@ def report_text(report: dict[str, Any], runs: list[RecordedRun], windows: list[t
             cells = "".join(f"{_volts(patches.get(n)):>18}" for n in names)
             lines.append(f"{run.label[:25]:<26}{cells}")
         lines.append("")
-    head = (f"{'run':<26}{'settling X [s]':>16}{'settling Y [s]':>16}{'decay X [1/s]':>15}{'decay Y [1/s]':>15}")
-    lines += [f"settling to +-{report['band_m'] * 1e3:.3g} mm, decay rate of the peak envelope "
-              "(- : not settled by the end)", head, "-" * len(head)]
+    head = (f"{'run':<26}{'settling X [s]':>16}{'settling Y [s]':>16}{'decay X [1/s]':>15}{'decay Y [1/s]':>15}"
+            f"{'fit R2 X':>10}{'fit R2 Y':>10}")
+    lines += [f"settling to +-{report['band_m'] * 1e3:.3g} mm (- : not settled by the end); decay rate of the "
+              f"peak envelope, e^(-rate t) (- : not exponential, fit R2 < {DECAY_MIN_R2:g}, e.g. beating modes)",
+              head, "-" * len(head)]
     for run, entry in zip(runs, report["runs"]):
         lines.append(f"{run.label[:25]:<26}{_fmt(entry['settling_time_x_s'], '.3f'):>16}"
                      f"{_fmt(entry['settling_time_y_s'], '.3f'):>16}{_fmt(entry['decay_rate_x_per_s'], '.4f'):>15}"
-                     f"{_fmt(entry['decay_rate_y_per_s'], '.4f'):>15}")
+                     f"{_fmt(entry['decay_rate_y_per_s'], '.4f'):>15}{_fmt(entry['decay_fit_r2_x'], '.2f'):>10}"
+                     f"{_fmt(entry['decay_fit_r2_y'], '.2f'):>10}")
     return "\n".join(lines)
 
 
