@@ -31,3 +31,4 @@
     drain_s: 0.3                # on SIGINT/SIGTERM take messages until none came for this long...
     drain_limit_s: 1.0          # ... but at most this long
     batch_period_s: 0.005       # take the arrived messages in batches every 5 ms (0 = one by one)
+    trim_period_s: 5.0          # hand freed heap pages back to the OS every 5 s (glibc malloc_trim; 0 = never)

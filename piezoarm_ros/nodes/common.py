@@ -857,6 +857,31 @@ def spin_until_deadline(node: PiezoNode, executor: Any) -> None:
         executor.spin_once(timeout_sec=min(limit, SPIN_PERIOD_S) if due is not None else SPIN_PERIOD_S)
 
 
+_LIBC: Any = None
+
+
+def release_free_memory() -> bool:
+    """Linux/glibc: hand the heap's free pages back to the operating system (``malloc_trim(0)``,
+    1-4 ms here); False where there is no glibc.
+
+    A process that allocates and frees a buffer per message (the recorder) otherwise keeps
+    growing its resident set by freed-but-kept pages: +0.8 MB/min in a 10-min realtime run, with
+    the Python heap itself flat (tracemalloc). Long-running Python services do the same (e.g.
+    Dask's workers trim periodically)."""
+    global _LIBC
+    if not sys.platform.startswith("linux"):
+        return False
+    try:
+        if _LIBC is None:
+            import ctypes
+
+            _LIBC = ctypes.CDLL("libc.so.6")
+        _LIBC.malloc_trim(0)
+    except (OSError, AttributeError):
+        return False
+    return True
+
+
 def set_timer_slack(seconds: float) -> None:
     """Linux: shorten the calling thread's timer slack (default 50 µs) so sleeps end on time."""
     if sys.platform.startswith("linux"):

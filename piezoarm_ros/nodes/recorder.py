@@ -14,7 +14,9 @@ The subscriptions are the node's :class:`~piezoarm_ros.nodes.common.DirectSubscr
 recorder takes what has arrived every ``batch_period_s`` (5 ms) in one batch, straight from the
 rcl subscriptions (no executor call, no wake-up per message; the readers' KEEP_ALL queues hold
 the batch), and writes the batch in receive-time order. On a small machine that leaves the CPU
-to the control loop. The launcher also runs it at a lower priority (nice).
+to the control loop. The launcher also runs it at a lower priority (nice). Every
+``trim_period_s`` it hands the heap's free pages back to the OS (a buffer per message is
+allocated and freed; glibc would otherwise keep them, +0.8 MB/min in a 10-min 1 kHz run).
 
 On SIGINT or SIGTERM the recorder goes on taking messages until none came for ``drain_s`` (at
 most ``drain_limit_s``), so that nothing that reached it is lost, finishes the bag (MCAP summary, ``metadata.yaml``) and prints
@@ -37,7 +39,7 @@ from ..bag import BagWriter
 from ..errors import BagError, ConfigError
 from .common import (
     CLOCK_TOPIC, DEFAULT_NAMESPACE, DIAGNOSTICS_TOPIC, PiezoNode, declare_params, message_class,
-    offered_to_bag_qos, param, run_node, subscriber_qos_for,
+    offered_to_bag_qos, param, release_free_memory, run_node, subscriber_qos_for,
 )
 
 GLOBAL_TOPICS = (CLOCK_TOPIC, DIAGNOSTICS_TOPIC)
@@ -60,6 +62,9 @@ class RecorderParams:
                                   "(s; 0 = as each arrives). Batching wakes the recorder less often and leaves "
                                   "the CPU to the control loop; the readers' KEEP_ALL queues hold the batch",
                                   0.005, lo=0.0, hi=0.1)
+    trim_period_s: float = param("return the heap's free pages to the OS every this much wall time (glibc "
+                                 "malloc_trim, 1-4 ms; s; 0 = never): without it a long run's resident set "
+                                 "grows by freed-but-kept pages, about 0.8 MB/min at 1 kHz", 5.0, lo=0.0)
 
 
 def _weakest(offers: list[Any]) -> Any:
@@ -87,6 +92,7 @@ class Recorder(PiezoNode):
         ns = self.get_namespace().rstrip("/")
         self._prefix = ns + "/"
         self._batch: list[tuple[int, str, bytes, int]] = []  # (received ns, topic, data, sent ns)
+        self._trim_due = time.monotonic() + p.trim_period_s
         self.create_timer(p.scan_period_s, self._scan)
         self._scan()
         what = ", ".join(self._wanted) if self._wanted else f"every topic under {self._prefix}, /clock, /diagnostics"
@@ -156,6 +162,9 @@ class Recorder(PiezoNode):
             self.inputs.wait(0.05)
         self.inputs.dispatch()
         self._write_batch()
+        if self.params.trim_period_s > 0 and time.monotonic() >= self._trim_due:
+            self._trim_due = time.monotonic() + self.params.trim_period_s
+            release_free_memory()
 
     def on_stop_requested(self, executor: Any) -> None:
         """Take what has arrived: until no message came for ``drain_s``, at most ``drain_limit_s``."""
