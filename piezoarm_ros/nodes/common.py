@@ -16,10 +16,13 @@
   :class:`Histogram` (O(1) latency statistics for the realtime loop).
 - **Running**: :class:`PiezoNode` (a Node that can ask to stop with an exit code, has a
   deadline for the realtime tick, publishes through a full KEEP_ALL history by waiting) and
-  :func:`run_node`, the ``main()`` of every node in the demo_nodes_py style, driven by a
-  ``spin_once()`` loop of ``rclpy.experimental.EventsExecutor`` (its ``spin()`` in the 7.1.x
-  wheels busy-loops, delivers nothing and ignores SIGTERM), with SIGINT and SIGTERM ending it
-  cleanly.
+  :func:`run_node`, the ``main()`` of every node in the demo_nodes_py style, with SIGINT and
+  SIGTERM ending it cleanly. The loop (:func:`spin_until_deadline`) takes the per-step inputs
+  itself (:class:`DirectSubscription`, :class:`DirectInputs`: rcl subscriptions of the node
+  outside the executor, an rcl wait set to block on) and runs
+  ``rclpy.experimental.EventsExecutor`` with ``spin_once`` every 5 ms for the rest (timers,
+  parameter services); its ``spin()`` in the 7.1.x wheels busy-loops, delivers nothing and
+  ignores SIGTERM. :func:`release_free_memory` hands freed heap pages back to the OS.
 
 The step tag
 ------------
@@ -30,8 +33,8 @@ it belongs to (the layout stays a valid ``len x 1`` array for generic consumers)
 written with 10 digits (``step=0000000042``): every message of a topic then has the same CDR
 layout, which the nodes fill in place (:class:`ArrayWire`). (With a variable width, rclpy's
 serializer, which does not clear alignment padding, left bytes of differently laid-out earlier
-messages in the padding, and two identical runs differed in those bytes.) The controller copies the tag of the state it answers into its command. In lockstep the plant uses
-it to accept exactly one answer per step (a stale or repeated answer is rejected and counted);
+messages in the padding, and two identical runs differed in those bytes.) The controller
+copies the tag of the state it answers into its command. In lockstep the plant uses it to accept exactly one answer per step (a stale or repeated answer is rejected and counted);
 in realtime it gives the round-trip time and tells late answers.
 """
 from __future__ import annotations
