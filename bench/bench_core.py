@@ -47,7 +47,8 @@ def machine() -> str:
 
 def main() -> None:
     ap = argparse.ArgumentParser(description=__doc__.splitlines()[0])
-    ap.add_argument("--steps", type=int, default=20000)
+    ap.add_argument("--steps", type=int, default=100000)
+    ap.add_argument("--repeat", type=int, default=9, help="interleaved repetitions (default 9)")
     ap.add_argument("--out", help="also write the results as Markdown to this file")
     args = ap.parse_args()
     cfg = load_config(os.path.join(ROOT, "config", "testbed.yaml"))
@@ -57,31 +58,46 @@ def main() -> None:
     n_steps = args.steps
     phi = model.discrete(dt).Phi
     x0 = model.arm.initial_state()
+    load = " ".join(f"{v:.2f}" for v in os.getloadavg())
 
     def bare() -> None:
         x = x0
         for _ in range(n_steps):
             x = phi @ x
 
-    t_bare = best_of(bare)
-    t_core = best_of(lambda: simulate_sampled(model, design, duration=n_steps * dt))
     unlimited = replace(cfg, **{"controller.voltage_limit_v": 1e12})
     design_free = design_lqr(model, unlimited.controller)
-    t_linear = best_of(lambda: simulate_sampled(model, design_free, duration=n_steps * dt))
     saturated = float(np.mean(np.abs(simulate_sampled(model, design, duration=n_steps * dt).U) >= design.voltage_limit))
-    t_free = best_of(lambda: simulate_sampled(model, None, duration=n_steps * dt))
+    loops = {
+        "bare `x = Φ @ x`": bare,
+        f"core sampled closed loop, default testbed (±1 kV; {100 * saturated:.0f} % of the commands clipped)":
+            lambda: simulate_sampled(model, design, duration=n_steps * dt),
+        "core sampled closed loop, no voltage limit (nothing clipped)":
+            lambda: simulate_sampled(model, design_free, duration=n_steps * dt),
+        "core uncontrolled (step, record)": lambda: simulate_sampled(model, None, duration=n_steps * dt),
+    }
+    # interleaved: every repetition times each loop once, back to back, and the ratio to the bare
+    # loop is taken within the repetition (a VM's speed drifts by tens of percent between them)
+    times: dict[str, list[float]] = {name: [] for name in loops}
+    for _ in range(args.repeat):
+        for name, fn in loops.items():
+            times[name].append(best_of(fn, 1))
+    bare_times = np.array(times["bare `x = Φ @ x`"])
     lines = [
-        "# Core benchmark", "", f"Machine: {machine()}", "",
+        "# Core benchmark", "", f"Machine: {machine()}; load average at start {load}", "",
         f"Closed loop, testbed (5 elements per link, {model.n_states} states, {model.n_patches} patches), "
-        f"{n_steps} steps, best of 5:", "",
-        "| loop | steps/s | µs/step | vs bare |", "|---|---|---|---|",
+        f"{n_steps} steps, {args.repeat} interleaved repetitions (median; the ratio to the bare loop is taken "
+        "within each repetition):", "",
+        "| loop | steps/s | µs/step | vs bare, median (min-max) |", "|---|---|---|---|",
     ]
-    for name, t in (("bare `x = Φ @ x`", t_bare),
-                    (f"core sampled closed loop, default testbed (±1 kV; {100 * saturated:.0f} % of the commands clipped)",
-                     t_core),
-                    ("core sampled closed loop, no voltage limit (nothing clipped)", t_linear),
-                    ("core uncontrolled (step, record)", t_free)):
-        lines.append(f"| {name} | {n_steps / t:,.0f} | {1e6 * t / n_steps:.2f} | {t / t_bare:.2f}x |")
+    for name, ts in times.items():
+        t = float(np.median(ts))
+        ratio = np.array(ts) / bare_times
+        lines.append(f"| {name} | {n_steps / t:,.0f} | {1e6 * t / n_steps:.2f} | {np.median(ratio):.2f}x "
+                     f"({ratio.min():.2f}-{ratio.max():.2f}) |")
+    lines += ["", "Target: the closed loop within 2x of the bare loop. The loop checks the voltage limit once per "
+              "block of 64 steps; a clipped step needs a second product (`[Φ, Γ0] [X_k; u_k]`), so the default "
+              "testbed, whose ±1 kV limit clips almost every command, pays for two."]
     lines += ["", "Model build and LQR design (configured controller), best of 3:", "",
               "| elements per link | states | build [ms] | LQR design [ms] |", "|---|---|---|---|"]
     for refine in (1, 2, 4, 10):

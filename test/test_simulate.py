@@ -33,6 +33,38 @@ def test_sampled_loop_is_the_plain_recursion(model):
     assert np.max(np.abs(run.U)) <= lim
 
 
+def test_block_checked_limit_gives_the_step_checked_record_bit_for_bit(model):
+    """The loop checks the limit once per block of steps; with a limit that some blocks reach and
+    others do not, the record is exactly that of checking every step (the same products)."""
+    import dataclasses
+
+    from piezoarm_ros.core import simulate as sim
+
+    free = design_lqr(model)
+    unlimited = dataclasses.replace(free, voltage_limit=np.inf)
+    u_free = simulate_sampled(model, unlimited, duration=2.0).U
+    lim = float(np.quantile(np.abs(u_free).max(axis=1), 0.97))  # a few short runs of clipping
+    d = dataclasses.replace(free, voltage_limit=lim)
+    run = simulate_sampled(model, d, duration=2.0)
+    disc = model.discrete()
+    n, m = model.n_states, model.n_patches
+    fused = np.vstack([-d.K, disc.Phi - disc.Gamma0 @ d.K])
+    held = np.hstack([disc.Phi, disc.Gamma0])
+    rec = np.zeros((2002, n + m))
+    rec[0, :n] = model.arm.initial_state()
+    flat = rec.reshape(-1)
+    clipped = 0
+    for k in range(2000):  # the reference: check every step
+        np.matmul(fused, rec[k, :n], out=flat[k * (n + m) + n : (k + 1) * (n + m) + n])
+        if np.abs(rec[k, n:]).max() > lim:
+            clipped += 1
+            np.clip(rec[k, n:], -lim, lim, out=rec[k, n:])
+            np.matmul(held, rec[k], out=rec[k + 1, :n])
+    assert 0 < clipped < 2000 - 2 * sim.CLIP_BLOCK  # some blocks clip, most do not
+    assert np.array_equal(run.X[:2001], rec[:2001, :n]) and np.array_equal(run.U[:2000], rec[:2000, n:])
+    assert np.max(np.abs(run.U)) <= lim
+
+
 def test_undamped_free_response_conserves_energy(model):
     run = simulate_sampled(model, None, duration=20.0)
     sysm = model.arm.system

@@ -51,6 +51,10 @@ def _finish(model: Model, t: np.ndarray, xs: np.ndarray, us: np.ndarray, label: 
     return Run(t, xs, us, xs @ c.T + off, off, label)
 
 
+CLIP_BLOCK = 64
+"""Steps per block of :func:`simulate_sampled` whose commands are checked against the limit at once."""
+
+
 def simulate_sampled(
     model: Model, design: LqrDesign | None, x0: np.ndarray | None = None,
     duration: float | None = None, dt: float | None = None,
@@ -62,6 +66,12 @@ def simulate_sampled(
     Only when ``u_k`` leaves ``±limit`` is ``u_k`` clipped in place and ``X_{k+1}`` recomputed
     as ``[Φ, Γ0] [X_k; u_k]``. This equals ``Φ X_k + Γ0 clip(-K X_k)`` to rounding (~1e-11
     relative after 20 000 steps).
+
+    The limit is checked once per block of :data:`CLIP_BLOCK` steps (one vectorized test of the
+    block's commands) rather than once a step: at the first step whose command is beyond the
+    limit, that command is clipped, the step is redone, and the loop goes on from there one step
+    at a time (checking every command) until :data:`CLIP_BLOCK` steps pass without clipping. The
+    products are the same either way, so the record is the same to the last bit.
     """
     n_steps, dt = _steps(model, duration, dt)
     disc = model.discrete(dt)
@@ -79,13 +89,35 @@ def simulate_sampled(
     states = [r[:n] for r in rows]
     commands = [r[n:] for r in rows]
     blocks = [flat[k * width + n : (k + 1) * width + n] for k in range(n_steps + 1)]
-    for k in range(n_steps):
-        np.matmul(fused, states[k], out=blocks[k])
-        if design is not None:
+    u_all = rec[:, n:]
+    step, redo = fused.dot, held.dot  # ndarray.dot(out=): the leanest call into BLAS's gemv here
+    k = 0
+    stepwise_until = 0  # clipping comes in runs: after one, check every step for a block
+    while k < n_steps:
+        if k < stepwise_until:
+            step(states[k], out=blocks[k])
             ul = commands[k].tolist()
             if max(ul) > lim or min(ul) < -lim:
-                np.clip(commands[k], -lim, lim, out=commands[k])
-                np.matmul(held, rows[k], out=states[k + 1])
+                commands[k][:] = [lim if v > lim else (-lim if v < -lim else v) for v in ul]  # np.clip's values
+                redo(rows[k], out=states[k + 1])
+                stepwise_until = k + 1 + CLIP_BLOCK
+            k += 1
+            continue
+        end = min(k + CLIP_BLOCK, n_steps)
+        for j in range(k, end):
+            step(states[j], out=blocks[j])
+        if design is None:
+            k = end
+            continue
+        over = np.flatnonzero(np.abs(u_all[k:end]).max(axis=1) > lim)
+        if over.size == 0:
+            k = end
+            continue
+        j = k + int(over[0])  # steps k..j-1 stand; u_j is clipped and X_{j+1} redone
+        np.clip(commands[j], -lim, lim, out=commands[j])
+        redo(rows[j], out=states[j + 1])
+        k = j + 1
+        stepwise_until = k + CLIP_BLOCK
     if design is not None:
         np.matmul(-k_gain, states[n_steps], out=commands[n_steps])
         np.clip(commands[n_steps], -lim, lim, out=commands[n_steps])
