@@ -290,6 +290,21 @@ def sleep_loop_jitter(seconds: float, dt: float = 1e-3) -> dict[str, float]:
             "max_us": float(late.max() * 1e6)}
 
 
+def busy_loop_stalls(seconds: float = 10.0, gap_s: float = 5e-4) -> dict[str, float]:
+    """The machine's stalls: a busy loop reading the clock (no sleep, no ROS) for ``seconds``;
+    the gaps between two readings longer than ``gap_s``: how many, their share of the wall time,
+    the longest."""
+    gaps = []
+    end = time.perf_counter() + seconds
+    last = time.perf_counter()
+    while last < end:
+        now = time.perf_counter()
+        if now - last > gap_s:
+            gaps.append(now - last)
+        last = now
+    return {"count": len(gaps), "share": sum(gaps) / seconds, "max_ms": max(gaps, default=0.0) * 1e3}
+
+
 def writer_rates(count: int = 100_000) -> dict[str, float]:
     """In-process messages/s of the raw mcap Writer and of BagWriter for the state's CDR size."""
     from mcap.writer import CompressionType, Writer
@@ -417,6 +432,7 @@ def main() -> int:
         say(f"## Realtime at 1 kHz for {args.realtime_s:g} s, recording")
         say()
         floor = sleep_loop_jitter(min(args.realtime_s, 20.0))
+        stalls = busy_loop_stalls(min(args.realtime_s, 10.0))
         rt = realtime_run(args.realtime_s, work)
         p = rt["plant"]
         say("| quantity | value | target |")
@@ -436,7 +452,9 @@ def main() -> int:
         say()
         say(f"The machine's floor, a plain Python 1 kHz loop without ROS (same wait method, "
             f"{min(args.realtime_s, 20.0):g} s, just before): {100 * floor['on_time']:.3f}% of ticks within 0.5 ms, "
-            f"lateness p99 {floor['p99_us']:.0f} µs, max {floor['max_us']:.0f} µs.")
+            f"lateness p99 {floor['p99_us']:.0f} µs, max {floor['max_us']:.0f} µs. A busy loop reading the clock "
+            f"for {min(args.realtime_s, 10.0):g} s (no sleep, no ROS) saw {stalls['count']} gaps over 0.5 ms, "
+            f"{100 * stalls['share']:.1f}% of the wall time, the longest {stalls['max_ms']:.1f} ms: the VM's stalls.")
         say()
 
         say(f"## Recorder throughput (4 topics of 76-double arrays, {args.flood_s:g} s per rate)")
