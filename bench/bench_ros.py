@@ -47,10 +47,10 @@ NOTES = (
     "subscriptions and wait set, see `piezoarm_ros.nodes.common.spin_until_deadline`); through "
     "`EventsExecutor.spin_once` the same exchange ran at 2.3-3.3 kHz, which is what the stack's ratio of 0.77 in "
     "the previous results was measured against. What separates the stack from it is CPU: per step the plant "
-    "also steps the model and publishes three more topics (stack without a recorder: about 0.7 of the "
-    "ping-pong), and the recorder takes five messages per step on the same two cores (with it: about 0.45). "
+    "also steps the model and publishes three more topics (stack without a recorder: 0.7-0.8 of the "
+    "ping-pong), and the recorder takes five messages per step on the same two cores (with it: 0.45-0.55). "
     "Publishing those three topics in bursts of 10 or 50 steps did not change the rate (measured, not kept).",
-    "- Round trip: one exchange of the bare ping-pong takes 1/rate on average (about 220 µs at 4.5 kHz), "
+    "- Round trip: one exchange of the bare ping-pong takes 1/rate on average (220-250 µs at 4-4.5 kHz), "
     "already above the 200 µs p50 target, before the controller's work and the recorder's share of the cores.",
     "- Realtime timing cannot be better than the machine's floor, measured just before with a plain Python "
     "loop: the long stalls (tens of ms) are the VM's, and the same loop under SCHED_FIFO sees them too.",
