@@ -25,8 +25,9 @@ overlaid, and a panel of the patch voltages of the controlled runs.
 - the decay rate ``σ`` (1/s) in X and Y, the displacement envelope decaying as ``e^{-σ t}``: the
   peak ``|d|`` of each period of the dominant oscillation (from the spectrum), and the
   least-squares line through their logarithms against time, with its R²; the rate is left out
-  (``-``, ``null``) when R² < 0.5: the envelope is then not exponential (an undamped run's beating
-  modes, which a line would report as a spurious rate of a few hundredths per second).
+  (``-``, ``null``) when the record holds fewer than 6 periods of that oscillation, or when
+  R² < 0.5: the envelope is then not exponential (an undamped run's beating modes, which a line
+  would report as a spurious rate of a few hundredths per second).
 
 Errors (a missing, empty, truncated, corrupt or non-MCAP bag; a bag without the two topics) are
 a :class:`~piezoarm_ros.errors.BagError`: one line, exit code 2.
@@ -266,16 +267,20 @@ def envelope_peaks(t: np.ndarray, d: np.ndarray) -> tuple[np.ndarray, np.ndarray
 DECAY_MIN_R2 = 0.5
 """A decay rate is reported only when the exponential explains at least this share of the
 variation of the log envelope (or the envelope is flat, :data:`DECAY_FLAT`)."""
+DECAY_MIN_PEAKS = 6
+"""Fewest periods of the dominant oscillation (envelope peaks) a decay rate is fitted over: with
+fewer, a slowly beating envelope fits a line by chance (three peaks of the testbed's 0.17 Hz mode
+in 20 s gave R² 1.00 for an undamped run)."""
 DECAY_FLAT = 0.05
 """Standard deviation of ``ln peak`` below which the envelope counts as flat (σ ≈ 0 is then the answer)."""
 
 
 def decay_fit(t: np.ndarray, d: np.ndarray) -> tuple[float, float] | None:
     """``(σ, R²)`` of the least-squares fit ``ln peak = c - σ t`` over :func:`envelope_peaks`
-    (``R²`` = 1 for a flat envelope); None with fewer than three peaks."""
+    (``R²`` = 1 for a flat envelope); None with fewer than :data:`DECAY_MIN_PEAKS` peaks."""
     tp, peaks = envelope_peaks(t, d)
     keep = peaks > 0
-    if np.count_nonzero(keep) < 3:
+    if np.count_nonzero(keep) < DECAY_MIN_PEAKS:
         return None
     x, y = tp[keep], np.log(peaks[keep])
     slope, intercept = np.polyfit(x, y, 1)
@@ -287,8 +292,8 @@ def decay_fit(t: np.ndarray, d: np.ndarray) -> tuple[float, float] | None:
 
 
 def decay_rate(t: np.ndarray, d: np.ndarray) -> float | None:
-    """``σ`` (1/s) of :func:`decay_fit`, or None when there are fewer than three peaks or the
-    envelope is not exponential (``R² <`` :data:`DECAY_MIN_R2`: e.g. the beating of undamped
+    """``σ`` (1/s) of :func:`decay_fit`, or None when the record holds fewer than
+    :data:`DECAY_MIN_PEAKS` periods of the dominant oscillation or the envelope is not exponential (``R² <`` :data:`DECAY_MIN_R2`: e.g. the beating of undamped
     modes, which a line through the log peaks would report as a spurious rate)."""
     fit = decay_fit(t, d)
     if fit is None or fit[1] < DECAY_MIN_R2:
@@ -438,7 +443,8 @@ def report_text(report: dict[str, Any], runs: list[RecordedRun], windows: list[t
     head = (f"{'run':<26}{'settling X [s]':>16}{'settling Y [s]':>16}{'decay X [1/s]':>15}{'decay Y [1/s]':>15}"
             f"{'fit R2 X':>10}{'fit R2 Y':>10}")
     lines += [f"settling to +-{report['band_m'] * 1e3:.3g} mm (- : not settled by the end); decay rate of the "
-              f"peak envelope, e^(-rate t) (- : not exponential, fit R2 < {DECAY_MIN_R2:g}, e.g. beating modes)",
+              f"peak envelope, e^(-rate t) (- : fewer than {DECAY_MIN_PEAKS} periods of the dominant oscillation "
+              f"in the record, or not exponential: fit R2 < {DECAY_MIN_R2:g}, e.g. beating modes)",
               head, "-" * len(head)]
     for run, entry in zip(runs, report["runs"]):
         lines.append(f"{run.label[:25]:<26}{_fmt(entry['settling_time_x_s'], '.3f'):>16}"
