@@ -215,6 +215,9 @@ def test_decay_rate_and_settling_of_a_known_envelope() -> None:
     beat = amp * (np.cos(omega * t) + np.cos(omega * (1 + 1 / (1.7 * 12)) * t))
     sigma_beat, r2_beat = rep.decay_fit(t, beat)
     assert r2_beat < rep.DECAY_MIN_R2 and rep.decay_rate(t, beat) is None
+    # three periods only: too few peaks to tell a decay from a slow beat
+    short = t < 3 / 1.7
+    assert rep.decay_fit(t[short], d[short]) is None and rep.decay_rate(t[short], d[short]) is None
     band = 0.01
     settle = rep.settling_time(t, d, band)
     envelope_time = math.log(amp / band) / sigma
