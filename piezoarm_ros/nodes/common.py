@@ -34,8 +34,9 @@ written with 10 digits (``step=0000000042``): every message of a topic then has 
 layout, which the nodes fill in place (:class:`ArrayWire`). (With a variable width, rclpy's
 serializer, which does not clear alignment padding, left bytes of differently laid-out earlier
 messages in the padding, and two identical runs differed in those bytes.) The controller
-copies the tag of the state it answers into its command. In lockstep the plant uses it to accept exactly one answer per step (a stale or repeated answer is rejected and counted);
-in realtime it gives the round-trip time and tells late answers.
+copies the tag of the state it answers into its command. In lockstep the plant uses it to
+accept exactly one answer per step (a stale or repeated answer is rejected and counted); in
+realtime it gives the round-trip time and tells late answers.
 """
 from __future__ import annotations
 
@@ -601,7 +602,8 @@ class DirectSubscription:
     ``node.subscriptions``, so no executor sees it: the node's spin loop
     (:func:`spin_until_deadline`) waits on it in an rcl wait set (:class:`DirectInputs`) and takes
     the CDR bytes itself. The 7.1.x ``EventsExecutor`` costs 50-90 µs per ``spin_once`` and one
-    wake-up per message; on the per-step topics that halved the lockstep rate.
+    wake-up per message: a two-process ping-pong ran at about 3,000 exchanges/s through it and
+    4,000-4,500 taking directly (``bench/bench_ros.py``).
 
     ``callback(data)`` (or ``callback(data, info)`` with ``with_info``: rmw's ``MessageInfo``
     dict, ``source_timestamp`` and ``received_timestamp`` in ns) gets each message's bytes.
@@ -615,7 +617,6 @@ class DirectSubscription:
         with node.handle:
             self.handle = _rclpy.Subscription(node.handle, msg_type, topic, qos.get_c_qos_profile())
         self.msg_type = msg_type
-        self.qos = qos
         self.callback = callback
         self.with_info = with_info
         self.topic_name: str = self.handle.get_topic_name()
@@ -624,11 +625,6 @@ class DirectSubscription:
         """Publishers matched with this subscription."""
         with self.handle:
             return self.handle.get_publisher_count()
-
-    def take(self) -> tuple[bytes, dict[str, Any]] | None:
-        """The next message (bytes, MessageInfo) or None."""
-        with self.handle:
-            return self.handle.take_message(self.msg_type, True)
 
     def dispatch(self, limit: int = 1_000_000) -> int:
         """Take what has arrived (at most ``limit`` messages) and hand each to the callback."""
@@ -659,9 +655,6 @@ class DirectInputs:
 
     def __bool__(self) -> bool:
         return bool(self._subs)
-
-    def __iter__(self) -> typing.Iterator[DirectSubscription]:
-        return iter(list(self._subs))
 
     def add(self, sub: DirectSubscription) -> None:
         self._subs.append(sub)
