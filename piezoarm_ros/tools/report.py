@@ -295,10 +295,19 @@ def decay_rate(t: np.ndarray, d: np.ndarray) -> float | None:
     """``σ`` (1/s) of :func:`decay_fit`, or None when the record holds fewer than
     :data:`DECAY_MIN_PEAKS` periods of the dominant oscillation or the envelope is not exponential (``R² <`` :data:`DECAY_MIN_R2`: e.g. the beating of undamped
     modes, which a line through the log peaks would report as a spurious rate)."""
-    fit = decay_fit(t, d)
-    if fit is None or fit[1] < DECAY_MIN_R2:
-        return None
-    return fit[0]
+    return accepted_rate(decay_fit(t, d))
+
+
+def accepted_rate(fit: tuple[float, float] | None) -> float | None:
+    """The ``σ`` of a :func:`decay_fit`, or None when there is no fit or ``R² <`` :data:`DECAY_MIN_R2`."""
+    return None if fit is None or fit[1] < DECAY_MIN_R2 else fit[0]
+
+
+def decay_entries(t: np.ndarray, d: np.ndarray) -> dict[str, float | None]:
+    """The report's decay rate and fit R² in X and Y (columns of ``d``), each axis fitted once."""
+    fits = {axis: decay_fit(t, d[:, col]) for axis, col in (("x", 0), ("y", 1))}
+    return {**{f"decay_rate_{a}_per_s": accepted_rate(f) for a, f in fits.items()},
+            **{f"decay_fit_r2_{a}": None if f is None else f[1] for a, f in fits.items()}}
 
 
 def parse_window(text: str) -> tuple[float, float]:
@@ -391,10 +400,7 @@ def build_report(runs: list[RecordedRun], windows: list[tuple[float, float]] | N
             "patch_names": list(run.patch_names),
             "settling_time_x_s": settling_time(run.t, d[:, 0], band),
             "settling_time_y_s": settling_time(run.t, d[:, 1], band),
-            "decay_rate_x_per_s": decay_rate(run.t, d[:, 0]),
-            "decay_rate_y_per_s": decay_rate(run.t, d[:, 1]),
-            "decay_fit_r2_x": (decay_fit(run.t, d[:, 0]) or (None, None))[1],
-            "decay_fit_r2_y": (decay_fit(run.t, d[:, 1]) or (None, None))[1],
+            **decay_entries(run.t, d),
             "windows": [],
         }
         for k, ws in enumerate(stats[id(run)]):
