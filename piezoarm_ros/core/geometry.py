@@ -1,0 +1,87 @@
+"""The deformed arm as drawn: the links' centre lines in the elements' own shape functions.
+
+Between its nodes a frame element (Eq. 1) is not straight: its axial displacement is linear and
+its transverse displacement the cubic Hermite interpolation of the nodal translations and
+slopes. In the element's local frame (unit tangent ``t``, normal ``n``, length ``L``), with
+``ξ = x / L``,
+
+.. math:: u(ξ) = (1 - ξ) u_i + ξ u_j, \\qquad
+          v(ξ) = N_1 v_i + N_2 L θ_i + N_3 v_j + N_4 L θ_j
+
+``N_1 = 1 - 3ξ² + 2ξ³``, ``N_2 = ξ - 2ξ² + ξ³``, ``N_3 = 3ξ² - 2ξ³``, ``N_4 = ξ³ - ξ²``. A point
+is drawn at ``x_i + ξ L t + a (u t + v n)``, the displacement amplified by ``a`` so that a
+centimetre of vibration can be seen on a 5.5 m arm. World frame, metres (REP-103: X, Y in the
+plane of the arm, Z out of it).
+"""
+from __future__ import annotations
+
+import numpy as np
+
+from .arm import Arm
+
+LINKS = ("upper_arm", "forearm")
+JOINT_NODES = {"shoulder": "1", "elbow": "6", "wrist": "11"}
+
+
+def _shape(xi: np.ndarray) -> np.ndarray:
+    return np.array([1 - 3 * xi**2 + 2 * xi**3, xi - 2 * xi**2 + xi**3, 3 * xi**2 - 2 * xi**3, xi**3 - xi**2])
+
+
+def _full_displacements(arm: Arm, x: np.ndarray) -> np.ndarray:
+    """Every global DOF's displacement ``(u, v, θ)`` per node (nodes x 3) from ``X = [q, q̇]``."""
+    q = np.asarray(x, dtype=float)[: arm.n_dof]
+    return (arm.system.T @ q).reshape(-1, 3)
+
+
+def element_points(arm: Arm, disp: np.ndarray, element_index: int, amplification: float,
+                   samples: int) -> np.ndarray:
+    """``samples + 1`` drawn points (x, y) of one element, from node ``i`` to node ``j``."""
+    e = arm.structure.elements[element_index]
+    a, b = arm.structure.nodes[e.i], arm.structure.nodes[e.j]
+    length = float(np.hypot(b.x - a.x, b.y - a.y))
+    t = np.array([b.x - a.x, b.y - a.y]) / length
+    n = np.array([-t[1], t[0]])
+    di, dj = disp[e.i], disp[e.j]
+    ui, vi = di[:2] @ t, di[:2] @ n
+    uj, vj = dj[:2] @ t, dj[:2] @ n
+    xi = np.linspace(0.0, 1.0, samples + 1)
+    n1, n2, n3, n4 = _shape(xi)
+    u = (1 - xi) * ui + xi * uj
+    v = n1 * vi + n2 * length * di[2] + n3 * vj + n4 * length * dj[2]
+    base = np.array([a.x, a.y]) + np.outer(xi * length, t)
+    return base + amplification * (np.outer(u, t) + np.outer(v, n))
+
+
+def _link_of(label: str) -> str:
+    return "upper_arm" if int(label.split(".")[0]) >= 6 else "forearm"
+
+
+def centerlines(arm: Arm, x: np.ndarray, amplification: float = 1.0, samples: int = 8) -> dict[str, np.ndarray]:
+    """The drawn centre line of each link (``LINKS``), shoulder to elbow and elbow to wrist,
+    through every FE node with ``samples`` segments per element (k x 2, m)."""
+    disp = _full_displacements(arm, x)
+    out: dict[str, list[np.ndarray]] = {name: [] for name in LINKS}
+    for k, e in enumerate(arm.structure.elements):
+        pts = element_points(arm, disp, k, amplification, samples)
+        seq = out[_link_of(e.label)]
+        seq.append(pts if not seq else pts[1:])
+    return {name: np.vstack(parts) for name, parts in out.items()}
+
+
+def patch_lines(arm: Arm, x: np.ndarray, amplification: float = 1.0, samples: int = 8) -> list[np.ndarray]:
+    """The drawn centre line of each patch's element(s), in ``piezo.elements`` order."""
+    disp = _full_displacements(arm, x)
+    lines: list[list[np.ndarray]] = [[] for _ in arm.patch_elements]
+    for k, e in enumerate(arm.structure.elements):
+        if e.patch is not None:
+            pts = element_points(arm, disp, k, amplification, samples)
+            lines[e.patch].append(pts if not lines[e.patch] else pts[1:])
+    return [np.vstack(parts) for parts in lines]
+
+
+def node_position(arm: Arm, x: np.ndarray, label: str, amplification: float = 1.0) -> np.ndarray:
+    """The drawn position (x, y, m) of a node: rest position plus the amplified displacement."""
+    disp = _full_displacements(arm, x)
+    i = arm.node_index[label]
+    nd = arm.structure.nodes[i]
+    return np.array([nd.x, nd.y]) + amplification * disp[i, :2]
