@@ -29,26 +29,47 @@ class Modes:
         return self.omega / (2 * np.pi)
 
 
+RIGID_HZ = 1e-6  # a mode below this frequency is a rigid-body mode (a period of 11.6 days)
+EIGENSOLVER_FLOOR = 1e-12  # |ω²| below this fraction of the largest is eigensolver noise
+
+
 def modal_analysis(
-    M: np.ndarray, K: np.ndarray, stiffness_form: Callable[[np.ndarray], np.ndarray] | None = None
+    M: np.ndarray, K: np.ndarray, stiffness_form: Callable[[np.ndarray], np.ndarray] | None = None,
+    rigid_hz: float = RIGID_HZ,
 ) -> Modes:
-    """Solve ``K φ = ω² M φ``; rigid-body modes (``ω² ≈ 0``) get ``ω = 0``.
+    """Solve ``K φ = ω² M φ``; rigid-body modes get ``ω = 0`` exactly.
 
     ``stiffness_form(Φ)``, if given, returns ``φᵀ K φ`` of each column computed without
     cancellation (:meth:`~.structure.Structure.strain_energy`); each ``ω²`` is then the
     Rayleigh quotient ``φᵀKφ / φᵀMφ`` of its eigenvector, which is accurate to second order in
     the eigenvector's error: the soft modes keep ~1e-12 relative precision next to kHz joint
-    modes (the eigensolver alone gives ~1e-8).
+    modes (the eigensolver alone gives ``ω²`` only to ~1e-16 of the *largest* ``ω²``, which
+    grows as h⁻⁴ under mesh refinement: at 200 elements per link that error is a tenth of the
+    testbed's first ``ω²``).
+
+    Rigid-body modes: with ``stiffness_form`` a mode is rigid when its refined frequency is below
+    ``rigid_hz`` (Hz), an absolute criterion. The difference form gives exactly zero for rigid
+    motion, so a genuine rigid mode's quotient only carries the eigenvector's contamination by
+    the stiff modes (measured ~1e-11 of the highest frequency: 2e-8 Hz for the testbed with a
+    free shoulder at 200 elements per link), while any physical mode of a structure this code
+    builds is many decades above 1e-6 Hz. Without ``stiffness_form`` ``ω²`` is only known to
+    the eigensolver's absolute precision, so a mode is also rigid when ``|ω²|`` is below
+    ``EIGENSOLVER_FLOOR`` of the largest (the old criterion, kept for bare ``K, M`` pairs).
+    The modes are returned in ascending order of the refined frequency.
     """
     w2, phi = sla.eigh(K, M)
     scale = max(float(np.abs(w2).max()), 1.0)
-    rigid = np.abs(w2) < 1e-12 * scale
-    if np.any(w2[~rigid] < 0):
+    noise = np.abs(w2) < EIGENSOLVER_FLOOR * scale
+    if np.any(w2[~noise] < 0):
         raise ModelError(f"the stiffness matrix is not positive semi-definite (eigenvalue {w2.min():.3g})")
     if stiffness_form is not None:
         w2 = stiffness_form(phi) / np.einsum("ij,ij->j", phi, M @ phi)
+        rigid = w2 < (2 * np.pi * rigid_hz) ** 2
+    else:
+        rigid = noise | (w2 < (2 * np.pi * rigid_hz) ** 2)
     w2 = np.where(rigid, 0.0, w2)
-    return Modes(np.sqrt(w2), phi)
+    order = np.argsort(w2, kind="stable")
+    return Modes(np.sqrt(w2[order]), phi[:, order])
 
 
 def damping_matrix(M: np.ndarray, K: np.ndarray, modes: Modes, cfg: DampingConfig) -> np.ndarray:
