@@ -164,17 +164,29 @@ class ModalPlant:
         eta[:] = t1
         deta[:] = t2
 
-    def state(self) -> np.ndarray:
-        """The physical state ``X = [Φ_N η, Φ_N η̇]`` (m, rad, m/s, rad/s)."""
-        return np.concatenate([self.shapes @ self._eta, self.shapes @ self._deta])
+    def state(self, out: np.ndarray | None = None) -> np.ndarray:
+        """The physical state ``X = [Φ_N η, Φ_N η̇]`` (m, rad, m/s, rad/s), into ``out``
+        (``2n``, preallocated: no allocation per step) if given."""
+        n = self.shapes.shape[0]
+        x = np.empty(2 * n) if out is None else out
+        np.matmul(self.shapes, self._eta, out=x[:n])
+        np.matmul(self.shapes, self._deta, out=x[n:])
+        return x
 
-    def tip(self) -> np.ndarray:
+    def tip(self, out: np.ndarray | None = None) -> np.ndarray:
         """``[x, y, theta, vx, vy, omega]`` of the end-effector (world frame, SI)."""
-        return self._c_tip @ self.modal_state + self.tip_offset
+        y = np.empty(6) if out is None else out
+        np.matmul(self._c_tip, self.modal_state, out=y)
+        y += self.tip_offset
+        return y
 
-    def joints(self) -> np.ndarray:
-        """``[pos_S, pos_E, pos_W, vel_S, vel_E, vel_W]`` (rad, rad/s), as ``Arm.joint_output``."""
-        return self._c_joint @ self.modal_state + self.joint_offset
+    def joints(self, out: np.ndarray | None = None) -> np.ndarray:
+        """``[pos_S, pos_E, pos_W, vel_S, vel_E, vel_W]`` (rad, rad/s), as ``Arm.joint_output``;
+        the joint effort is ``joint_stiffness * (pos - joint_offset[:3])``."""
+        y = np.empty(6) if out is None else out
+        np.matmul(self._c_joint, self.modal_state, out=y)
+        y += self.joint_offset
+        return y
 
 
 # ---------------------------------------------------------------------- truncation report
