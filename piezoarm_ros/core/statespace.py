@@ -43,16 +43,18 @@ def modal_analysis(
     cancellation (:meth:`~.structure.Structure.strain_energy`); each ``ω²`` is then the
     Rayleigh quotient ``φᵀKφ / φᵀMφ`` of its eigenvector, which is accurate to second order in
     the eigenvector's error: the soft modes keep ~1e-12 relative precision next to kHz joint
-    modes (the eigensolver alone gives ``ω²`` only to ~1e-16 of the *largest* ``ω²``, which
-    grows as h⁻⁴ under mesh refinement: at 200 elements per link that error is a tenth of the
+    modes (the eigensolver alone bounds ``ω²`` only to ~1e-16 of the *largest* ``ω²``, which
+    grows as h⁻⁴ under mesh refinement: at 200 elements per link that bound is a fifth of the
     testbed's first ``ω²``).
 
     Rigid-body modes: with ``stiffness_form`` a mode is rigid when its refined frequency is below
     ``rigid_hz`` (Hz), an absolute criterion. The difference form gives exactly zero for rigid
     motion, so a genuine rigid mode's quotient only carries the eigenvector's contamination by
-    the stiff modes (measured ~1e-11 of the highest frequency: 2e-8 Hz for the testbed with a
-    free shoulder at 200 elements per link), while any physical mode of a structure this code
-    builds is many decades above 1e-6 Hz. Without ``stiffness_form`` ``ω²`` is only known to
+    the stiff modes, which grows with the mesh (measured: 1.6e-8 Hz for the testbed with a free
+    shoulder at 200 elements per link, 2e-7 Hz for a 100-element free-free beam whose highest mode
+    is 6e5 Hz), while the testbed's lowest physical mode is 0.0162 Hz. Limit: a mesh whose
+    highest mode is near 1e7 Hz (a 400-element free-free strip) lifts a rigid mode's quotient
+    above 1e-6 Hz, and it is then reported as a very slow elastic mode. Without ``stiffness_form`` ``ω²`` is only known to
     the eigensolver's absolute precision, so a mode is also rigid when ``|ω²|`` is below
     ``EIGENSOLVER_FLOOR`` of the largest (the old criterion, kept for bare ``K, M`` pairs).
     The modes are returned in ascending order of the refined frequency.
