@@ -1,0 +1,344 @@
+"""rosbag2's bag metadata (``metadata.yaml``, version 9): building, writing and reading it safely.
+
+The same mapping goes into ``metadata.yaml`` and into the ``rosbag2`` MCAP
+metadata record. Written YAML is laid out like yaml-cpp, rosbag2's emitter
+(:func:`dump_yaml`). Read YAML is untrusted: a bag may come from anywhere,
+so :func:`load_yaml` refuses anchors and aliases (rosbag2 never writes
+them; an alias bomb would exhaust memory), duplicate keys, nesting deeper
+than the format has, and documents over :data:`MAX_YAML_BYTES`; and
+:func:`bag_member` refuses file names that leave the bag directory.
+"""
+
+from __future__ import annotations
+
+import os
+from collections.abc import Iterable, Mapping
+from pathlib import Path
+from typing import Any
+
+import yaml
+
+from piezoarm_ros.errors import BagError
+
+from .records import (
+    MESSAGE_ENCODING,
+    METADATA_FILE,
+    METADATA_VERSION,
+    ROS_DISTRO,
+    STORAGE_IDENTIFIER,
+    TopicRecord,
+    one_line,
+)
+
+MAX_YAML_BYTES = 4 * 1024 * 1024
+"""Largest metadata document read (rosbag2 writes a few KiB per topic)."""
+MAX_YAML_DEPTH = 16
+"""Deepest nesting of collections read; rosbag2 metadata nests 6 levels."""
+
+
+class _Rosbag2Dumper(yaml.SafeDumper):
+    """YAML laid out like yaml-cpp, rosbag2's emitter: indented sequences, ``~``, no aliases."""
+
+    def increase_indent(self, flow: bool = False, indentless: bool = False) -> None:
+        """Indent block sequences under their key, as yaml-cpp does."""
+        super().increase_indent(flow, False)
+
+    def ignore_aliases(self, data: Any) -> bool:
+        """Never write anchors: rosbag2 metadata repeats equal mappings literally."""
+        return True
+
+
+_Rosbag2Dumper.add_representer(
+    type(None), lambda dumper, _: dumper.represent_scalar("tag:yaml.org,2002:null", "~")
+)
+
+
+def dump_yaml(data: Any) -> str:
+    """Dump ``data`` as block YAML the way rosbag2 (yaml-cpp) lays it out.
+
+    Keys stay in insertion order, block sequences are indented under their
+    key, ``None`` is ``~`` and equal mappings are repeated, never aliased.
+
+    Parameters
+    ----------
+    data
+        Plain data: mappings, sequences, strings, numbers, booleans, ``None``.
+
+    Returns
+    -------
+    str
+        The YAML document, ending in a newline.
+    """
+    return yaml.dump(data, Dumper=_Rosbag2Dumper, sort_keys=False, default_flow_style=False)
+
+
+def qos_yaml(profiles: list[dict[str, Any]]) -> str:
+    """Serialize QoS profiles the way ``rosbag2_storage::serialize_rclcpp_qos_vector`` does."""
+    return dump_yaml(profiles).rstrip("\n")
+
+
+class _UntrustedLoader(yaml.SafeLoader):
+    """A safe loader that also refuses aliases, duplicate keys and deep nesting."""
+
+    def __init__(self, stream: str) -> None:
+        super().__init__(stream)
+        self._depth = 0
+
+    def compose_node(self, parent: Any, index: Any) -> Any:
+        if self.check_event(yaml.AliasEvent):
+            event = self.peek_event()
+            raise yaml.YAMLError(f"alias *{event.anchor} at line {event.start_mark.line + 1}: "
+                                 "anchors and aliases are not allowed")
+        event = self.peek_event()
+        if getattr(event, "anchor", None):
+            raise yaml.YAMLError(f"anchor &{event.anchor} at line {event.start_mark.line + 1}: "
+                                 "anchors and aliases are not allowed")
+        self._depth += 1
+        try:
+            if self._depth > MAX_YAML_DEPTH:
+                raise yaml.YAMLError(f"nesting deeper than {MAX_YAML_DEPTH} levels at line "
+                                     f"{event.start_mark.line + 1}")
+            return super().compose_node(parent, index)
+        finally:
+            self._depth -= 1
+
+    def construct_mapping(self, node: Any, deep: bool = False) -> dict[Any, Any]:
+        seen: set[Any] = set()
+        for key_node, _ in node.value:
+            key = self.construct_object(key_node, deep=True)
+            if isinstance(key, (dict, list)):
+                raise yaml.YAMLError(f"a mapping key at line {key_node.start_mark.line + 1} "
+                                     "is not a scalar")
+            if key in seen:
+                raise yaml.YAMLError(f"duplicate key {str(key)[:80]!r} at line "
+                                     f"{key_node.start_mark.line + 1}")
+            seen.add(key)
+        return super().construct_mapping(node, deep)
+
+
+def load_yaml(text: str, source: str, what: str = "not a rosbag2 metadata file") -> Any:
+    """Parse one untrusted YAML document (bag metadata) into plain data.
+
+    Parameters
+    ----------
+    text
+        The document.
+    source
+        What to name in an error (a path, a record).
+    what
+        What the error says the text is, when it does not parse.
+
+    Returns
+    -------
+    object
+        The parsed data.
+
+    Raises
+    ------
+    BagError
+        If the text is larger than :data:`MAX_YAML_BYTES`, not YAML, or
+        uses anchors, aliases, duplicate keys or too deep nesting.
+    """
+    if len(text) > MAX_YAML_BYTES:
+        raise BagError(f"{source}: {len(text)} bytes of YAML, more than the "
+                       f"{MAX_YAML_BYTES} allowed for bag metadata")
+    try:
+        return yaml.load(text, Loader=_UntrustedLoader)  # noqa: S506 (a SafeLoader subclass)
+    except (yaml.YAMLError, RecursionError) as exc:
+        raise BagError(f"{source}: {what} ({one_line(exc)[:200]})") from exc
+
+
+def bag_metadata(
+    file_name: str,
+    topics: Iterable[tuple[TopicRecord, int]],
+    start_ns: int,
+    end_ns: int,
+    custom_data: Mapping[str, str] | None = None,
+) -> dict[str, Any]:
+    """Build rosbag2's bag metadata (the ``rosbag2_bagfile_information`` mapping).
+
+    Parameters
+    ----------
+    file_name
+        Name of the bag's one MCAP file, relative to the bag directory.
+    topics
+        Each topic with its message count.
+    start_ns, end_ns
+        Log time of the first and the last message (both 0 for an empty bag).
+    custom_data
+        rosbag2's ``custom_data`` (string to string), written with sorted
+        keys so that equal inputs give equal files; ``None`` or empty is
+        written as ``~``, as rosbag2 does.
+
+    Returns
+    -------
+    dict
+        Keys in the order rosbag2 writes them; QoS profiles as sequences (version 9).
+
+    Raises
+    ------
+    BagError
+        If a channel's ``offered_qos_profiles`` is not a YAML sequence.
+    """
+    entries = list(topics)
+    total = sum(count for _, count in entries)
+    return {
+        "version": METADATA_VERSION,
+        "storage_identifier": STORAGE_IDENTIFIER,
+        "duration": {"nanoseconds": end_ns - start_ns},
+        "starting_time": {"nanoseconds_since_epoch": start_ns},
+        "message_count": total,
+        "topics_with_message_count": [
+            {
+                "topic_metadata": {
+                    "name": record.name,
+                    "type": record.msg_type,
+                    "serialization_format": MESSAGE_ENCODING,
+                    "offered_qos_profiles": _qos_profiles(record),
+                    "type_description_hash": record.channel_metadata.get("topic_type_hash", ""),
+                },
+                "message_count": count,
+            }
+            for record, count in entries
+        ],
+        "compression_format": "",
+        "compression_mode": "",
+        "relative_file_paths": [file_name],
+        "files": [
+            {
+                "path": file_name,
+                "starting_time": {"nanoseconds_since_epoch": start_ns},
+                "duration": {"nanoseconds": end_ns - start_ns},
+                "message_count": total,
+            }
+        ],
+        "custom_data": {key: custom_data[key] for key in sorted(custom_data)}
+        if custom_data
+        else None,
+        "ros_distro": ROS_DISTRO,
+    }
+
+
+def check_custom_data(custom_data: object) -> dict[str, str]:
+    """Return ``custom_data`` as a new dict, or raise if it is not string to string."""
+    if custom_data is None:
+        return {}
+    if not isinstance(custom_data, Mapping) or not all(
+        isinstance(key, str) and isinstance(value, str) for key, value in custom_data.items()
+    ):
+        raise BagError("custom_data must map strings to strings (rosbag2's custom_data), "
+                       f"not {str(custom_data)[:80]}")
+    return dict(custom_data)
+
+
+def _qos_profiles(record: TopicRecord) -> list[Any]:
+    """Parse a topic's ``offered_qos_profiles`` channel metadata into a list of profiles."""
+    text = record.channel_metadata.get("offered_qos_profiles", "")
+    profiles = (
+        load_yaml(text, f"topic {record.name}", "offered_qos_profiles is not YAML")
+        if text
+        else []
+    )
+    if not isinstance(profiles, list):
+        raise BagError(f"topic {record.name}: offered_qos_profiles is not a YAML sequence")
+    return profiles
+
+
+def open_new(path: Path) -> int:
+    """Create ``path`` for writing, refusing to follow a symlink planted there.
+
+    A file already at ``path`` (a leftover of an interrupted run) is removed
+    first; removing a symlink removes the link, never its target.
+    """
+    try:
+        path.unlink(missing_ok=True)
+        return os.open(path, os.O_WRONLY | os.O_CREAT | os.O_EXCL | os.O_NOFOLLOW | os.O_CLOEXEC,
+                       0o644)
+    except IsADirectoryError as exc:
+        raise BagError(f"{path}: cannot write: a directory is in the way") from exc
+    except OSError as exc:
+        raise BagError(f"{path}: cannot create: {exc.strerror}") from exc
+
+
+def write_metadata_yaml(directory: Path, metadata: dict[str, Any]) -> None:
+    """Write ``metadata.yaml`` atomically (a crash leaves the old file or the new one)."""
+    target = directory / METADATA_FILE
+    partial = target.with_name(METADATA_FILE + ".partial")
+    text = dump_yaml({"rosbag2_bagfile_information": metadata}).encode()
+    fd = open_new(partial)
+    try:
+        with os.fdopen(fd, "wb") as file:
+            file.write(text)
+        os.replace(partial, target)
+    except OSError as exc:
+        partial.unlink(missing_ok=True)
+        raise BagError(f"{target}: cannot write: {exc.strerror}") from exc
+
+
+def read_metadata(directory: Path) -> dict[str, Any] | None:
+    """The ``rosbag2_bagfile_information`` mapping of a bag directory, or ``None`` if absent.
+
+    Raises
+    ------
+    BagError
+        If ``metadata.yaml`` exists but is not a regular file, is too large,
+        or is not rosbag2 metadata.
+    """
+    path = directory / METADATA_FILE
+    if not os.path.lexists(path):
+        return None
+    if path.is_symlink() or not path.is_file():
+        raise BagError(f"{path}: not a regular file (a symlink or special file is not read)")
+    try:
+        if path.stat().st_size > MAX_YAML_BYTES:
+            raise BagError(f"{path}: larger than the {MAX_YAML_BYTES} bytes allowed for "
+                           "bag metadata")
+        text = path.read_text("utf-8")
+    except (OSError, UnicodeDecodeError) as exc:
+        raise BagError(f"{path}: not a rosbag2 metadata file ({one_line(exc)})") from exc
+    document = load_yaml(text, str(path))
+    info = document.get("rosbag2_bagfile_information") if isinstance(document, dict) else None
+    if not isinstance(info, dict):
+        raise BagError(f"{path}: not a rosbag2 metadata file (no rosbag2_bagfile_information)")
+    return info
+
+
+def metadata_file_names(directory: Path, info: Mapping[str, Any]) -> list[str]:
+    """The MCAP files a bag's metadata lists (``relative_file_paths``)."""
+    names = info.get("relative_file_paths")
+    if not isinstance(names, list) or not all(isinstance(name, str) for name in names):
+        raise BagError(f"{directory / METADATA_FILE}: relative_file_paths is not a list of "
+                       "file names")
+    return names
+
+
+def bag_member(directory: Path, name: str) -> Path:
+    """The file ``name`` of a bag directory, refusing any path that leaves the directory.
+
+    A bag's files are named relative to its directory. An absolute path, a
+    ``..`` component or a symlink that resolves outside the directory could
+    make a reader (or :func:`recover`) read or replace another bag's or the
+    system's files, so it is refused before anything is opened.
+
+    Raises
+    ------
+    BagError
+        If ``name`` is empty, absolute, contains ``..``, resolves outside
+        ``directory``, or is not a regular file.
+    """
+    shown = repr(name[:80])
+    parts = Path(name).parts
+    if not name or os.path.isabs(name) or ".." in parts or "\x00" in name:
+        raise BagError(f"{directory}: file {shown} in {METADATA_FILE} is not inside the bag "
+                       "directory (only names relative to it, without '..', are allowed)")
+    root = os.path.realpath(directory)
+    resolved = os.path.realpath(directory / name)
+    if os.path.commonpath([root, resolved]) != root:
+        raise BagError(f"{directory}: file {shown} resolves outside the bag directory "
+                       "(a symlink out of the bag is not followed)")
+    member = directory / name
+    if not os.path.lexists(member):
+        raise BagError(f"{member}: listed in {METADATA_FILE} but missing")
+    if not os.path.isfile(resolved):
+        raise BagError(f"{member}: not a regular file")
+    return member
