@@ -13,7 +13,7 @@ from piezoarm_ros.errors import BagError
 
 from .lock import LOCK_FILE, BagLock
 from .mcapfile import McapFileWriter
-from .metadata import open_new, qos_yaml, write_metadata_yaml
+from .metadata import check_custom_data, open_new, qos_yaml, write_metadata_yaml
 from .records import DEFAULT_CHUNK_SIZE, SCHEMA_ENCODING, QosProfile, TopicRecord
 from .schemas import message_schema
 
@@ -80,6 +80,7 @@ class BagWriter:
             raise BagError(f"flush_period_s must be > 0 or None, not {flush_period_s!r}")
         if type(chunk_size) is not int or chunk_size <= 0:
             raise BagError(f"chunk_size must be a positive integer, not {chunk_size!r}")
+        custom_data = check_custom_data(custom_data)
         directory = Path(path)
         if directory.exists() and not directory.is_dir():
             raise BagError(f"{directory}: exists and is not a directory")
