@@ -665,3 +665,27 @@ def test_corrupted_summary_is_reported(tmp_path, recorded):
     (tmp_path / "damaged.mcap").write_bytes(data)
     with pytest.raises(BagError, match=r"damaged.mcap: corrupt MCAP summary \(CRC mismatch\)"):
         BagReader(tmp_path / "damaged.mcap")
+
+
+# --- copying through the public API -------------------------------------------------------------
+
+
+def test_copy_bag_reproduces_a_bag_byte_for_byte(tmp_path, recorded):
+    """topic_records + add_topic_record + messages + write: a copy equal to the original."""
+    from piezoarm_ros.bag.recovery import copy_bag
+
+    path, written = recorded
+    target = tmp_path / path.name  # the same bag name, so the same metadata
+    with BagReader(path) as reader, BagWriter(target, chunk_size=16 * 1024) as writer:
+        records = reader.topic_records()
+        assert [r.name for r in records] == list(TOPICS)
+        assert all(r.schema_encoding == "ros2msg" for r in records)
+        copy_bag(reader, writer)
+    assert mcap_file(target).read_bytes() == mcap_file(path).read_bytes()
+    assert (target / "metadata.yaml").read_text() == (path / "metadata.yaml").read_text()
+    partial = tmp_path / "clock_only"
+    with BagReader(path) as reader, BagWriter(partial) as writer:
+        copy_bag(reader, writer, ["/clock"])
+    with RosbagsReader(partial) as reader:
+        assert [c.topic for c in reader.connections] == ["/clock"]
+        assert reader.message_count == sum(w.topic == "/clock" for w in written)

@@ -14,7 +14,7 @@ from piezoarm_ros.errors import BagError
 from .lock import LOCK_FILE, BagLock
 from .mcapfile import McapFileWriter
 from .metadata import check_custom_data, open_new, qos_yaml, write_metadata_yaml
-from .records import DEFAULT_CHUNK_SIZE, SCHEMA_ENCODING, QosProfile, TopicRecord
+from .records import DEFAULT_CHUNK_SIZE, SCHEMA_ENCODING, U64_LIMIT, QosProfile, TopicRecord
 from .schemas import message_schema
 
 
@@ -226,9 +226,15 @@ class BagWriter:
         """
         if publish_time_ns is None:
             publish_time_ns = log_time_ns
-        problem = self._mcap.rejection(topic, data, log_time_ns, publish_time_ns)
-        if problem is not None:
-            raise BagError(problem)
+        if (  # the common case in one expression: this runs for every recorded message
+            topic not in self.counts
+            or type(log_time_ns) is not int
+            or type(publish_time_ns) is not int
+            or not 0 <= log_time_ns < U64_LIMIT
+            or not 0 <= publish_time_ns < U64_LIMIT
+            or not isinstance(data, (bytes, bytearray, memoryview))
+        ):
+            raise BagError(self._mcap.rejection(topic, data, log_time_ns, publish_time_ns))
         with self._lock:
             self._check_writable()
             self._mcap.write(topic, data, log_time_ns, publish_time_ns)
