@@ -267,11 +267,15 @@ def _plant(tmp_path: Path, how: str) -> tuple[Path, Path]:
     elif how == "symlink":
         (bag / "bag_0.mcap").unlink()
         (bag / "bag_0.mcap").symlink_to(os.path.relpath(victim, bag))
-    (bag / "metadata.yaml").write_text(yaml.safe_dump({"rosbag2_bagfile_information": info}))
+    if how == "metadata-symlink":
+        victim = victim_bag / "metadata.yaml"
+        (bag / "metadata.yaml").symlink_to(victim)
+    else:
+        (bag / "metadata.yaml").write_text(yaml.safe_dump({"rosbag2_bagfile_information": info}))
     return bag, victim
 
 
-@pytest.mark.parametrize("how", ["dotdot", "absolute", "passwd", "symlink"])
+@pytest.mark.parametrize("how", ["dotdot", "absolute", "passwd", "symlink", "metadata-symlink"])
 def test_paths_out_of_the_bag_are_refused_without_opening_them(tmp_path, how):
     bag, victim = _plant(tmp_path, how)
     victims = tree(tmp_path / "victim")

@@ -281,14 +281,18 @@ def read_metadata(directory: Path) -> dict[str, Any] | None:
     Raises
     ------
     BagError
-        If ``metadata.yaml`` exists but is not a regular file, is too large,
-        or is not rosbag2 metadata.
+        If ``metadata.yaml`` exists but resolves outside the directory, is
+        not a regular file, is too large, or is not rosbag2 metadata.
     """
     path = directory / METADATA_FILE
     if not os.path.lexists(path):
         return None
-    if path.is_symlink() or not path.is_file():
-        raise BagError(f"{path}: not a regular file (a symlink or special file is not read)")
+    root = os.path.realpath(directory)
+    if os.path.commonpath([root, os.path.realpath(path)]) != root:
+        raise BagError(f"{path}: resolves outside the bag directory (a symlink out of the bag "
+                       "is not followed)")
+    if not path.is_file():
+        raise BagError(f"{path}: not a regular file")
     try:
         if path.stat().st_size > MAX_YAML_BYTES:
             raise BagError(f"{path}: larger than the {MAX_YAML_BYTES} bytes allowed for "
