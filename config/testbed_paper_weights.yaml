@@ -24,6 +24,17 @@ piezo:
   elements: [2, 4, 6, 8, 10]      # "bonded on one side of the frame elements 2, 4, 6, 8, and 10"
   density_kg_m3: 0.0              # not given; 0 keeps the printed link mass (37.089 kg)
   axial_force: false              # the paper ignores the layer's axial force E_p b d e
+actuators:
+  # The inputs the controller drives. The plant's command vector is always
+  # [patch voltages (V, piezo.elements order); tau_s, tau_e (N m)]; disabled inputs are held at 0.
+  patches:
+    enabled: true
+    voltage_limit_v: 1000.0   # ASSUMPTION: +-1 kV on a 3 mm PZT layer (0.33 kV/mm, a bipolar field below depoling)
+  # The paper: "the shoulder joint and elbow joint are independently driven by individual actuators, the
+  # control moments tau_s and tau_e act on the revolute joints S and E". Off in the paper's case.
+  # ASSUMPTION: the paper gives no motor rating; +-500 N m.
+  shoulder: {enabled: false, torque_limit_nm: 500.0}
+  elbow: {enabled: false, torque_limit_nm: 500.0}
 joints:
   # ASSUMPTION (the paper names k_x, k_y, k_theta but gives no values): the translational
   # springs stand for the joints' compatibility condition, so they are taken stiff, 1e8 N/m,
@@ -45,11 +56,11 @@ controller:
   # Measured: they add a damping ratio of ~1e-6 to the first modes, nothing visible.
   weights: identity
   state_weight: 1.0
+  input_weight: fixed
   input_weight_per_v2: 1.0
   order: full
   modes: 6                  # unused with identity weights on the full model
   design: continuous
-  voltage_limit_v: 1000.0   # ASSUMPTION, see testbed.yaml
   dt_s: 0.001
 simulation:
   initial_deformation: paper_text   # nodes 7, 9, 11: +0.01 m X, +0.1 m Y; 8, 10 opposite (the slides: 0.01 m both)

@@ -19,6 +19,17 @@ piezo:
   elements: [2, 4, 6, 8, 10]
   density_kg_m3: 0.0            # kept 0 so the link mass stays the printed one
   axial_force: false
+actuators:
+  # The inputs the controller drives. The plant's command vector is always
+  # [patch voltages (V, piezo.elements order); tau_s, tau_e (N m)]; disabled inputs are held at 0.
+  patches:
+    enabled: true
+    voltage_limit_v: 1000.0   # ASSUMPTION: +-1 kV on a 3 mm PZT layer (0.33 kV/mm, a bipolar field below depoling)
+  # The paper: "the shoulder joint and elbow joint are independently driven by individual actuators, the
+  # control moments tau_s and tau_e act on the revolute joints S and E". Off in the paper's case.
+  # ASSUMPTION: the paper gives no motor rating; +-500 N m.
+  shoulder: {enabled: false, torque_limit_nm: 500.0}
+  elbow: {enabled: false, torque_limit_nm: 500.0}
 joints:
   # ASSUMPTION as in testbed.yaml, scaled with the links (x100) so that joints stay stiff
   # relative to the links: k_x = k_y = 1e10 N/m, k_theta = 1e6 N m/rad (shoulder, elbow).
@@ -33,11 +44,11 @@ damping:
 controller:
   weights: energy
   state_weight: 1.0
+  input_weight: fixed
   input_weight_per_v2: 1.0e-6
   order: modal
   modes: 6
   design: discrete
-  voltage_limit_v: 1000.0
   dt_s: 0.001
 simulation:
   initial_deformation: paper_text

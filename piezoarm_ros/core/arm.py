@@ -35,6 +35,7 @@ INITIAL_DEFORMATIONS = {
     "slides": {7: (0.01, 0.01), 9: (0.01, 0.01), 11: (0.01, 0.01), 8: (-0.01, -0.01), 10: (-0.01, -0.01)},
     "none": {},
 }
+PHYSICAL_DISTURBANCES = ("static_tip_load", "tip_impulse")  # see core/disturbance.py
 
 
 @dataclass(frozen=True)
@@ -116,7 +117,11 @@ class Arm:
         return c, offset, stiffness
 
     def initial_state(self, kind: str | None = None) -> np.ndarray:
-        """``X_0 = [q_0, 0]`` for an initial deformation (default: the configured one).
+        """``X_0`` for an initial deformation (default: the configured one).
+
+        ``static_tip_load`` and ``tip_impulse`` are the physical disturbances of
+        :mod:`.disturbance` (``simulation.tip_displacement_m``, ``simulation.tip_velocity_m_s``).
+        The others are ``[q_0, 0]``:
 
         The paper prescribes nodal translations at the forearm's paper nodes, zero slopes, node
         6 at rest; the payload node W takes node 11's translation (the wrist spring starts
@@ -124,8 +129,16 @@ class Arm:
         forearm element, axial displacement linear and lateral displacement cubic Hermite.
         """
         kind = kind or self.config.simulation.initial_deformation
+        if kind in PHYSICAL_DISTURBANCES:
+            from . import disturbance
+
+            sim = self.config.simulation
+            if kind == "static_tip_load":
+                return disturbance.static_tip_load_state(self, sim.tip_displacement_m)
+            return disturbance.tip_impulse_state(self, sim.tip_velocity_m_s)
         if kind not in INITIAL_DEFORMATIONS:
-            raise ConfigError(f"initial deformation {kind!r} unknown (allowed: {', '.join(INITIAL_DEFORMATIONS)})")
+            allowed = ", ".join([*INITIAL_DEFORMATIONS, *PHYSICAL_DISTURBANCES])
+            raise ConfigError(f"initial deformation {kind!r} unknown (allowed: {allowed})")
         disp = INITIAL_DEFORMATIONS[kind]
         q_full = np.zeros(self.structure.ndof)
         r = self.config.arm.refine

@@ -91,24 +91,63 @@ class DampingConfig:
 
 
 @dataclass(frozen=True, kw_only=True)
+class PatchesConfig:
+    enabled: bool = _f("drive the bonded patches (piezo.elements, one input each) from the controller", True)
+    voltage_limit_v: float = _f("largest |voltage| a patch is driven with", lo=0.0, lo_open=True)
+
+
+MOTOR_TORQUE_LIMIT_NM = 500.0
+"""ASSUMPTION: the paper names the joint actuators (tau_s, tau_e) but gives no rating; 500 N m."""
+
+
+@dataclass(frozen=True, kw_only=True)
+class MotorConfig:
+    enabled: bool = _f("drive this joint's motor torque from the controller (disabled: held at 0 N m)", False)
+    torque_limit_nm: float = _f("largest |torque| of the motor (ASSUMPTION: the paper gives no rating)",
+                                MOTOR_TORQUE_LIMIT_NM, lo=0.0, lo_open=True)
+
+
+@dataclass(frozen=True, kw_only=True)
+class ActuatorsConfig:
+    patches: PatchesConfig = _f("the piezo patches (voltages, V); where they sit is piezo.elements")
+    shoulder: MotorConfig = _f("the shoulder motor, torque tau_s (N m) across joint S", MotorConfig())
+    elbow: MotorConfig = _f("the elbow motor, torque tau_e (N m) across joint E", MotorConfig())
+
+
+@dataclass(frozen=True, kw_only=True)
 class ControllerConfig:
     weights: str = _f("Q: identity (the paper's Q = I) or energy (modal energy of the first `modes` modes)",
                       choices=("identity", "energy"))
     state_weight: float = _f("scale q of Q", lo=0.0, lo_open=True)
-    input_weight_per_v2: float = _f("R = r I, in 1/V^2 (the paper: 1)", lo=0.0, lo_open=True)
+    input_weight: str = _f("R: fixed (input_weight_per_v2, input_weight_per_n2m2) or auto (one scale per actuator "
+                           "kind, patches and motors, chosen by bisection so that the peak command of the configured "
+                           "run is within 1 % below its limit)", "fixed", choices=("fixed", "auto"))
+    input_weight_per_v2: float = _f("R of each patch with fixed weights, in 1/V^2 (the paper: 1)", 1.0,
+                                    lo=0.0, lo_open=True)
+    input_weight_per_n2m2: float = _f("R of each motor with fixed weights, in 1/(N m)^2", 1.0e-4, lo=0.0, lo_open=True)
     order: str = _f("full: Riccati on the whole FE model (the paper); modal: on the first `modes` modes, "
                     "fed back through a modal filter", choices=("full", "modal"))
     modes: int = _f("number of modes weighted (energy) or kept (modal)", 6, lo=1, hi=10000)
+    residual_weight: float = _f("energy weights: weight of the other modes' energy relative to the first `modes` "
+                                "(0: unweighted); with order full or modal over more modes, it keeps the control from "
+                                "pumping energy into them (spillover)", 0.0, lo=0.0)
+    modal_order: int = _f("order modal: number of modes the Riccati equation is solved on (0: `modes`)", 0, lo=0, hi=10000)
     design: str = _f("continuous: CARE (the paper, Eq. 7); discrete: DARE for the pair sampled at dt_s with "
                      "zero-order hold", choices=("continuous", "discrete"))
-    voltage_limit_v: float = _f("largest |voltage| a patch is driven with", lo=0.0, lo_open=True)
     dt_s: float = _f("controller sampling period", 0.001, lo=0.0, hi=1.0, lo_open=True)
+
+
+INITIAL_DEFORMATIONS = ("paper_text", "slides", "static_tip_load", "tip_impulse", "none")
 
 
 @dataclass(frozen=True, kw_only=True)
 class SimulationConfig:
     initial_deformation: str = _f("paper_text (nodes 7,9,11: +0.01 m X, +0.1 m Y; 8,10 opposite), slides "
-                                  "(0.01 m in X and Y) or none", choices=("paper_text", "slides", "none"))
+                                  "(0.01 m in X and Y), static_tip_load (the static deflection under a force at "
+                                  "node 11 giving tip_displacement_m), tip_impulse (the velocity an impulse at node 11 "
+                                  "gives, tip velocity tip_velocity_m_s) or none", choices=INITIAL_DEFORMATIONS)
+    tip_displacement_m: tuple[float, ...] = _f("static_tip_load: the tip displacement [X, Y] (m, world)", (0.0, 0.1))
+    tip_velocity_m_s: tuple[float, ...] = _f("tip_impulse: the initial tip velocity [X, Y] (m/s, world)", (0.0, 0.1))
     dt_s: float = _f("integration step (Eq. 8)", 0.001, lo=0.0, hi=1.0, lo_open=True)
     duration_s: float = _f("simulated time", 20.0, lo=0.0, hi=1.0e5, lo_open=True)
 
@@ -118,6 +157,7 @@ class Config:
     arm: ArmConfig = _f("geometry")
     beam: BeamConfig = _f("the links' material and equivalent section")
     piezo: PiezoConfig = _f("the bonded piezo layers")
+    actuators: ActuatorsConfig = _f("the inputs the controller drives: patches and joint motors")
     joints: JointsConfig = _f("the revolute joints (Eq. 5)")
     payload: PayloadConfig = _f("the end-effector payload")
     controller: ControllerConfig = _f("the LQR controller (Eq. 7)")
@@ -225,15 +265,37 @@ def _cross_check(cfg: Config) -> None:
             raise ConfigError(f"piezo.elements[{i}]: element {e} does not exist (allowed: the paper's elements 1-10)")
     if len(set(els)) != len(els):
         raise ConfigError(f"piezo.elements: {list(els)} names an element twice (allowed: each element once)")
+    for key in ("tip_displacement_m", "tip_velocity_m_s"):
+        vec = getattr(cfg.simulation, key)
+        if len(vec) != 2:
+            raise ConfigError(f"simulation.{key}: {list(vec)} is not allowed (allowed: a list of 2 numbers, X and Y)")
+    act = cfg.actuators
+    if not (act.patches.enabled or act.shoulder.enabled or act.elbow.enabled):
+        raise ConfigError("actuators: none enabled (allowed: enable patches, shoulder or elbow)")
     if cfg.damping.kind == "rayleigh" and cfg.damping.alpha_per_s == 0 and cfg.damping.beta_s == 0:
         raise ConfigError("damping: kind rayleigh with alpha_per_s = beta_s = 0 (allowed: set one of them > 0, or kind none)")
     if cfg.damping.kind == "modal" and cfg.damping.zeta == 0:
         raise ConfigError("damping.zeta: 0 with kind modal (allowed: zeta > 0, or kind none)")
 
 
+MOVED_KEYS = {("controller", "voltage_limit_v"): "actuators.patches.voltage_limit_v"}
+"""Keys of older files and where they live now."""
+
+
+def _refuse_moved_keys(data: Any) -> None:
+    if not isinstance(data, dict):
+        return
+    for (section, key), new in MOVED_KEYS.items():
+        sub = data.get(section)
+        if isinstance(sub, dict) and key in sub:
+            raise ConfigError(f"{section}.{key}: moved to {new} (move the value there; add 'actuators: {{patches: "
+                              f"{{enabled: true, voltage_limit_v: {sub[key]!r}}}}}' and delete {section}.{key})")
+
+
 def config_from_dict(data: Any, source: str = "<memory>") -> Config:
     """Validate a mapping (as read from YAML) into a :class:`Config`; :class:`ConfigError` if bad."""
     try:
+        _refuse_moved_keys(data)
         cfg = _build(Config, data, "")
         _cross_check(cfg)
     except ConfigError as exc:

@@ -23,6 +23,7 @@ Weights (in physical state coordinates, then projected for a modal design):
 """
 from __future__ import annotations
 
+import dataclasses
 import time
 import warnings
 from dataclasses import dataclass
@@ -37,14 +38,57 @@ from .statespace import discretize
 
 RESIDUAL_LIMIT = 1e-6
 
+SAMPLED_RADIUS_TOLERANCE = 1e-9
+"""How far above 1 the sampled full-plant spectral radius may be and still count as ``|z| = 1``.
+
+A modal design leaves the other modes of the undamped plant exactly on the unit circle
+(block-triangular closed loop); the exponential and the eigensolver put them at
+``|z| - 1`` of a few 1e-13 on the testbeds. The paper's weights at 1 ms are at +1.4e-6: the
+tolerance sits between them, three decades from each."""
+
+AUTO_BAND = (0.99, 1.0)
+"""``auto`` input weights: the peak command of each actuator kind ends in this fraction of its limit."""
+
+
+@dataclass(frozen=True)
+class Inputs:
+    """The enabled inputs of a configuration, a subset of the plant's full command vector
+    ``u = [patch voltages (V, piezo.elements order); τ_s, τ_e (N·m)]``."""
+
+    names: tuple[str, ...]
+    columns: np.ndarray  # indices into the full command vector
+    limits: np.ndarray  # per enabled input: V for a patch, N·m for a motor
+    kinds: tuple[str, ...]  # "patches" or "motors", per enabled input
+    n_full: int
+
+
+def enabled_inputs(model: Model) -> Inputs:
+    """The inputs ``actuators`` enables, in the order of the full command vector."""
+    act = model.config.actuators
+    names_full = model.ss_with_torques.input_names
+    n_p = model.n_patches
+    names, cols, lims, kinds = [], [], [], []
+    if act.patches.enabled:
+        for j in range(n_p):
+            names.append(names_full[j]); cols.append(j); lims.append(act.patches.voltage_limit_v); kinds.append("patches")
+    for j, motor in enumerate((act.shoulder, act.elbow)):
+        if motor.enabled:
+            names.append(names_full[n_p + j]); cols.append(n_p + j); lims.append(motor.torque_limit_nm); kinds.append("motors")
+    return Inputs(tuple(names), np.array(cols, dtype=int), np.array(lims, dtype=float), tuple(kinds), len(names_full))
+
 
 @dataclass(frozen=True)
 class LqrDesign:
     """A designed gain and what is known about it.
 
-    ``K`` (``n_patches x 2n``, V per state unit) acts on the physical state: ``u = -K X``.
-    ``residual`` is the relative Riccati residual; ``poles`` the design system's closed-loop
-    poles (continuous: ``s``; discrete: ``z``); ``seconds`` the design time.
+    ``K`` (``len(input_names) x 2n``, V or N·m per state unit) acts on the physical state:
+    ``u = -K X`` over the enabled inputs ``input_names``; ``input_columns`` places them in the
+    plant's full command vector (``n_inputs`` long: patch voltages, then ``τ_s, τ_e``; the
+    disabled ones held at 0). ``limits`` is the clamp of each enabled input. ``residual`` is the
+    relative Riccati residual; ``poles`` the design system's closed-loop poles (continuous: ``s``;
+    discrete: ``z``); ``sampled_radius`` the spectral radius of ``Φ - Γ0 K_full`` on the full
+    plant at ``dt`` (zero-order hold); ``input_weights`` the ``R`` per actuator kind (1/V², 1/(N·m)²),
+    chosen by ``auto`` or fixed; ``seconds`` the design time.
     """
 
     K: np.ndarray
@@ -57,26 +101,80 @@ class LqrDesign:
     residual: float
     poles: np.ndarray
     seconds: float
-    voltage_limit: float
+    input_names: tuple[str, ...]
+    input_columns: np.ndarray
+    limits: np.ndarray
+    n_inputs: int
+    n_patches: int
+    input_weights: dict
+    sampled_radius: float = float("nan")
+
+    @property
+    def K_full(self) -> np.ndarray:
+        """The gain over the full command vector (zero rows for disabled inputs)."""
+        k = np.zeros((self.n_inputs, self.K.shape[1]))
+        k[self.input_columns] = self.K
+        return k
+
+    @property
+    def full_limits(self) -> np.ndarray:
+        """The clamp of every entry of the full command vector (0 for a disabled input)."""
+        lim = np.zeros(self.n_inputs)
+        lim[self.input_columns] = self.limits
+        return lim
+
+    @property
+    def patch_rows(self) -> np.ndarray:
+        return np.flatnonzero(self.input_columns < self.n_patches)
+
+    @property
+    def voltage_limit(self) -> float:
+        """The patches' voltage limit (V); 0 if the patches are disabled."""
+        rows = self.patch_rows
+        return float(self.limits[rows[0]]) if rows.size else 0.0
+
+    def commands(self, x: np.ndarray) -> np.ndarray:
+        """The full clipped command vector ``[e (V); τ_s, τ_e (N·m)]`` for state ``X``."""
+        u = np.zeros(self.n_inputs)
+        u[self.input_columns] = np.clip(-self.K @ x, -self.limits, self.limits)
+        return u
 
     def voltages(self, x: np.ndarray) -> np.ndarray:
-        """``u = clip(-K X, ±voltage_limit)`` (V)."""
-        return np.clip(-self.K @ x, -self.voltage_limit, self.voltage_limit)
+        """``e = clip(-K_e X, ±voltage_limit)`` (V), the patch part (zeros if the patches are disabled)."""
+        rows = self.patch_rows
+        if rows.size == 0:
+            return np.zeros(self.n_patches)
+        lim = self.voltage_limit
+        return np.clip(-self.K[rows] @ x, -lim, lim)
+
+    def torques(self, x: np.ndarray) -> np.ndarray:
+        """``[τ_s, τ_e]`` (N·m), clipped (zeros for a disabled motor)."""
+        return self.commands(x)[self.n_patches :]
 
 
-def weights(model: Model, ctrl: ControllerConfig) -> tuple[np.ndarray, np.ndarray]:
-    """Physical-coordinate ``Q`` (``2n x 2n``) and ``R`` (``m x m``) of a controller config."""
+def weights(model: Model, ctrl: ControllerConfig, input_weights: dict | None = None) -> tuple[np.ndarray, np.ndarray]:
+    """Physical-coordinate ``Q`` (``2n x 2n``) and ``R`` (over the enabled inputs) of a controller
+    config; ``input_weights`` (``{"patches": 1/V², "motors": 1/(N·m)²}``) overrides the fixed ones."""
     n = model.arm.n_dof
     if ctrl.weights == "identity":
         q = ctrl.state_weight * np.eye(2 * n)
     else:
         nm = _mode_count(model, ctrl)
-        mphi = model.arm.system.M @ model.modes.shapes[:, :nm]
+        wm = np.zeros(n)
+        wm[:nm] = 1.0
+        wm[nm:] = ctrl.residual_weight
+        mphi = model.arm.system.M @ model.modes.shapes
         q = np.zeros((2 * n, 2 * n))
-        q[:n, :n] = mphi @ np.diag(model.modes.omega[:nm] ** 2) @ mphi.T
-        q[n:, n:] = mphi @ mphi.T
+        q[:n, :n] = mphi @ np.diag(wm * model.modes.omega ** 2) @ mphi.T
+        q[n:, n:] = mphi @ np.diag(wm) @ mphi.T
         q = 0.5 * ctrl.state_weight * (q + q.T)
-    return q, ctrl.input_weight_per_v2 * np.eye(model.n_patches)
+    w = input_weights or fixed_input_weights(ctrl)
+    inputs = enabled_inputs(model)
+    return q, np.diag([w[k] for k in inputs.kinds])
+
+
+def fixed_input_weights(ctrl: ControllerConfig) -> dict:
+    return {"patches": ctrl.input_weight_per_v2, "motors": ctrl.input_weight_per_n2m2}
 
 
 def _mode_count(model: Model, ctrl: ControllerConfig) -> int:
@@ -84,6 +182,19 @@ def _mode_count(model: Model, ctrl: ControllerConfig) -> int:
     if ctrl.modes > n:
         raise ConfigError(f"controller.modes: {ctrl.modes} is not allowed (allowed: 1 to {n}, the model's DOF count)")
     return ctrl.modes
+
+
+def _design_mode_count(model: Model, ctrl: ControllerConfig) -> int:
+    """Modes the modal Riccati equation is solved on: ``modal_order``, or ``modes`` if 0."""
+    nm = ctrl.modal_order or ctrl.modes
+    if nm > model.arm.n_dof:
+        raise ConfigError(f"controller.modal_order: {nm} is not allowed (allowed: 1 to {model.arm.n_dof}, the model's DOF count)")
+    return nm
+
+
+def _input_loads(model: Model) -> np.ndarray:
+    """The generalized load matrix of the enabled inputs (``n x m``)."""
+    return model.arm.system.F[:, enabled_inputs(model).columns]
 
 
 def _relative_residual(res: np.ndarray, *terms: np.ndarray) -> float:
@@ -94,9 +205,9 @@ def _relative_residual(res: np.ndarray, *terms: np.ndarray) -> float:
 def _reachability_hint(model: Model, nm: int) -> str:
     """Name the mode the patches reach least (relative modal input), for error messages."""
     phi = model.modes.shapes[:, :nm]
-    b = np.linalg.norm(phi.T @ model.arm.system.F[:, : model.n_patches], axis=1)
+    b = np.linalg.norm(phi.T @ _input_loads(model), axis=1)
     i = int(np.argmin(b / max(b.max(), 1e-300)))
-    return (f"mode {i + 1} ({model.modes.frequencies_hz[i]:.4g} Hz) is the least reachable from the patches "
+    return (f"mode {i + 1} ({model.modes.frequencies_hz[i]:.4g} Hz) is the least reachable from the enabled inputs "
             f"(modal input {b[i] / max(b.max(), 1e-300):.2e} of the largest)")
 
 
@@ -107,13 +218,13 @@ def _refuse_unreachable_undamped_modes(model: Model, nm: int) -> None:
     """No stabilizing Riccati solution exists when an undamped design mode has no modal input
     (e.g. a rigid rotation the internal patch moments cannot change): say so plainly."""
     phi = model.modes.shapes[:, :nm]
-    b = np.linalg.norm(phi.T @ model.arm.system.F[:, : model.n_patches], axis=1)
+    b = np.linalg.norm(phi.T @ _input_loads(model), axis=1)
     rel = b / max(b.max(), 1e-300)
     modal_c = np.einsum("ij,ij->j", phi, model.C @ phi)
     for i in np.flatnonzero((rel < UNREACHABLE) & (modal_c <= 0)):
         raise DesignError(
             f"LQR design impossible: mode {i + 1} ({model.modes.frequencies_hz[i]:.4g} Hz) is undamped and not "
-            f"reachable from the patches (modal input {rel[i]:.1e} of the largest); likely cause: a free joint "
+            f"reachable from the enabled inputs (modal input {rel[i]:.1e} of the largest); likely cause: a free joint "
             f"(k_theta = 0) makes a rigid-body mode the patches' internal moments cannot move; give the joint "
             f"stiffness, add damping, or design on fewer modes (controller.order: modal)")
 
@@ -160,13 +271,15 @@ class DesignSystem:
     F: np.ndarray | None
 
 
-def design_system(model: Model, ctrl: ControllerConfig) -> DesignSystem:
-    """The design pair of a controller configuration (full state, or the first N modes)."""
-    q_phys, r = weights(model, ctrl)
+def design_system(model: Model, ctrl: ControllerConfig, input_weights: dict | None = None) -> DesignSystem:
+    """The design pair of a controller configuration (full state, or the first N modes), over the
+    enabled inputs."""
+    q_phys, r = weights(model, ctrl, input_weights)
+    cols = enabled_inputs(model).columns
     if ctrl.order == "full":
-        return DesignSystem(model.ss.A, model.ss.B, q_phys, r, None)
+        return DesignSystem(model.ss_with_torques.A, model.ss_with_torques.B[:, cols], q_phys, r, None)
     n = model.arm.n_dof
-    nm = _mode_count(model, ctrl)
+    nm = _design_mode_count(model, ctrl)
     phi = model.modes.shapes[:, :nm]
     psi = np.zeros((2 * n, 2 * nm))
     psi[:n, :nm] = phi
@@ -175,7 +288,7 @@ def design_system(model: Model, ctrl: ControllerConfig) -> DesignSystem:
         [np.zeros((nm, nm)), np.eye(nm)],
         [-np.diag(model.modes.omega[:nm] ** 2), -phi.T @ model.C @ phi],
     ])
-    b = np.vstack([np.zeros((nm, model.n_patches)), phi.T @ model.arm.system.F[:, : model.n_patches]])
+    b = np.vstack([np.zeros((nm, cols.size)), phi.T @ model.arm.system.F[:, cols]])
     filt = np.zeros((2 * nm, 2 * n))
     phi_m = phi.T @ model.arm.system.M
     filt[:nm, :n] = phi_m
@@ -184,11 +297,30 @@ def design_system(model: Model, ctrl: ControllerConfig) -> DesignSystem:
     return DesignSystem(a, b, 0.5 * (q + q.T), r, filt)
 
 
-def design_lqr(model: Model, ctrl: ControllerConfig | None = None) -> LqrDesign:
-    """Design the configured LQR gain for the patch voltages; :class:`DesignError` if it fails."""
+def design_lqr(model: Model, ctrl: ControllerConfig | None = None, *, sampled: bool = True) -> LqrDesign:
+    """Design the configured LQR gain over the enabled inputs; :class:`DesignError` if it fails.
+
+    ``controller.input_weight: auto`` chooses ``R`` with :func:`auto_input_weights`. With
+    ``sampled`` (the ROS stack, :func:`~.simulate.simulate_sampled`) a gain whose sampled loop
+    on the full plant is unstable is refused (:func:`check_sampled_loop`); ``sampled=False``
+    keeps it for the continuous loop (Eq. 9, :func:`~.simulate.simulate_continuous`).
+    """
     ctrl = ctrl or model.config.controller
     t0 = time.perf_counter()
-    ds = design_system(model, ctrl)
+    if ctrl.input_weight == "auto":
+        design = auto_input_weights(model, ctrl)
+    else:
+        design = _design(model, ctrl, fixed_input_weights(ctrl))
+    radius = sampled_radius(model, design.K_full, ctrl.dt_s)
+    design = dataclasses.replace(design, sampled_radius=radius, seconds=time.perf_counter() - t0)
+    if sampled:
+        check_sampled_loop(model, design)
+    return design
+
+
+def _design(model: Model, ctrl: ControllerConfig, input_weights: dict) -> LqrDesign:
+    t0 = time.perf_counter()
+    ds = design_system(model, ctrl, input_weights)
     a, b, q, r, filt = ds.A, ds.B, ds.Q, ds.R, ds.F
     nm = model.arm.n_dof if filt is None else filt.shape[0] // 2
     _refuse_unreachable_undamped_modes(model, nm)
@@ -204,7 +336,7 @@ def design_lqr(model: Model, ctrl: ControllerConfig | None = None) -> LqrDesign:
             poles = np.linalg.eigvals(disc.Phi - disc.Gamma0 @ k)
             stable = bool(np.all(np.abs(poles) < 1))
     except DesignError as exc:
-        raise DesignError(f"LQR design failed: {exc}; likely cause: {hint} -- an undamped mode the patches "
+        raise DesignError(f"LQR design failed: {exc}; likely cause: {hint} -- an undamped mode the inputs "
                           f"cannot reach makes the Riccati equation unsolvable (try controller.order: modal with fewer "
                           f"modes, or damping)") from None
     if not np.isfinite(residual) or residual > RESIDUAL_LIMIT:
@@ -214,10 +346,173 @@ def design_lqr(model: Model, ctrl: ControllerConfig | None = None) -> LqrDesign:
     if not stable:
         raise DesignError(f"LQR design gave an unstable closed loop; likely cause: {hint}")
     k_phys = k if filt is None else k @ filt
+    inputs = enabled_inputs(model)
+    used = {kind: float(input_weights[kind]) for kind in dict.fromkeys(inputs.kinds)}
     return LqrDesign(
         K=k_phys, P=p, Q=q, R=r, order=ctrl.order, design=ctrl.design, dt=ctrl.dt_s, residual=residual,
-        poles=poles, seconds=time.perf_counter() - t0, voltage_limit=ctrl.voltage_limit_v,
+        poles=poles, seconds=time.perf_counter() - t0, input_names=inputs.names, input_columns=inputs.columns,
+        limits=inputs.limits, n_inputs=inputs.n_full, n_patches=model.n_patches, input_weights=used,
     )
+
+
+def sampled_loop(model: Model, K_full: np.ndarray, dt: float) -> np.ndarray:
+    """``Φ - Γ0 K_full``: the sampled closed loop on the full plant (every FE mode, every input,
+    zero-order hold at ``dt``)."""
+    disc = model.discrete(dt, with_torques=True)
+    return disc.Phi - disc.Gamma0 @ K_full
+
+
+def sampled_radius(model: Model, K_full: np.ndarray, dt: float) -> float:
+    """Spectral radius of :func:`sampled_loop`."""
+    return float(np.max(np.abs(np.linalg.eigvals(sampled_loop(model, K_full, dt)))))
+
+
+def check_sampled_loop(model: Model, design: LqrDesign) -> None:
+    """Refuse a gain whose sampled full-plant loop has a pole outside ``|z| = 1 +``
+    :data:`SAMPLED_RADIUS_TOLERANCE`, naming the unstable frequencies (Hz)."""
+    z = np.linalg.eigvals(sampled_loop(model, design.K_full, design.dt))
+    bad = z[np.abs(z) > 1 + SAMPLED_RADIUS_TOLERANCE]
+    if bad.size == 0:
+        return
+    hz = np.unique(np.round(np.abs(np.angle(bad)) / (2 * np.pi * design.dt), 1))
+    names = ", ".join(f"{f:.4g}" for f in hz[:8]) + (" ..." if hz.size > 8 else "")
+    raise DesignError(
+        f"LQR design refused: the sampled loop at dt {design.dt:g} s is unstable on the full plant (spectral radius "
+        f"1 + {np.max(np.abs(bad)) - 1:.2g}, poles at {names} Hz; |z| <= 1 + {SAMPLED_RADIUS_TOLERANCE:g} allowed); "
+        f"use controller.design: discrete, or order modal, or the continuous loop (simulate_continuous)")
+
+
+AUTO_ROUNDS = 8
+AUTO_STEPS = 40
+
+
+def _peaks(model: Model, design: LqrDesign, duration: float) -> dict:
+    """Peak |command| per actuator kind of the unclipped sampled loop of the configured disturbance."""
+    from .simulate import simulate_sampled
+
+    key = (id(model), duration, tuple(sorted(design.input_weights.items())))
+    if key in _PEAK_CACHE:
+        return _PEAK_CACHE[key]
+    peaks = _peaks_uncached(model, design, duration, simulate_sampled)
+    _PEAK_CACHE[key] = peaks
+    return peaks
+
+
+_PEAK_CACHE: dict = {}  # one auto search's evaluations, cleared by auto_input_weights
+
+
+def _peaks_uncached(model: Model, design: LqrDesign, duration: float, simulate_sampled) -> dict:
+    free = dataclasses.replace(design, limits=np.full_like(design.limits, np.inf))
+    run = simulate_sampled(model, free, duration=duration, dt=design.dt)
+    u = run.commands[:, design.input_columns]
+    kinds = np.array(enabled_inputs(model).kinds)
+    return {kind: float(np.max(np.abs(u[:, kinds == kind]))) for kind in dict.fromkeys(kinds)}
+
+
+def auto_input_weights(model: Model, ctrl: ControllerConfig) -> LqrDesign:
+    """``R`` by bisection: one scale per actuator kind (patches, motors) so that the peak command of
+    each kind in the sampled closed loop of the configured run (disturbance and duration of
+    ``simulation``, unclipped, at ``controller.dt_s``) is within :data:`AUTO_BAND` of its limit:
+    the loop never saturates on the design case.
+
+    The peak falls as ``R`` grows (``K ~ R^-1/2`` for a cheap control); each kind is bisected in
+    ``log R`` with the others held, the kinds in turn until all are in the band. The search
+    simulates the first ``min(duration, 10 s)`` where the peak sits early and checks the whole
+    duration at the end (redoing the search on it when a later peak is out of the band).
+    """
+    _PEAK_CACHE.clear()
+    try:
+        return _auto_input_weights(model, ctrl)
+    finally:
+        _PEAK_CACHE.clear()
+
+
+def _auto_input_weights(model: Model, ctrl: ControllerConfig) -> LqrDesign:
+    inputs = enabled_inputs(model)
+    limit = {kind: float(inputs.limits[list(inputs.kinds).index(kind)]) for kind in dict.fromkeys(inputs.kinds)}
+    w = {k: v for k, v in fixed_input_weights(ctrl).items() if k in limit}
+    full = model.config.simulation.duration_s
+    horizon = min(full, 10.0)
+    lo_f, hi_f = AUTO_BAND
+
+    def within(peaks: dict) -> bool:
+        return all(lo_f * limit[k] <= peaks[k] <= hi_f * limit[k] for k in limit)
+
+    for duration in dict.fromkeys((horizon, full)):
+        for _ in range(AUTO_ROUNDS):
+            for kind in limit:
+                w[kind] = _bisect(model, ctrl, w, kind, limit[kind], duration)
+            design = _design(model, ctrl, w)
+            peaks = _peaks(model, design, duration)
+            if within(peaks):
+                break
+        design = _design(model, ctrl, w)
+        if duration == full or within(_peaks(model, design, full)):
+            break
+    peaks = _peaks(model, design, full)
+    if not within(peaks):
+        got = ", ".join(f"{k} {peaks[k]:.4g} of {limit[k]:g}" for k in limit)
+        raise DesignError(f"controller.input_weight auto: no weights put every peak command within "
+                          f"{lo_f:g}-{hi_f:g} of its limit ({got}); use input_weight: fixed")
+    return design
+
+
+def _bisect(model: Model, ctrl: ControllerConfig, w: dict, kind: str, limit: float, duration: float) -> float:
+    """The weight of ``kind`` (others held) whose peak command is within :data:`AUTO_BAND` of ``limit``.
+
+    A bracketing search in ``x = log10 R`` on ``f(x) = log(peak / target)`` (``target`` the middle
+    of the band): the bracket is found by steps extrapolated with the cheap-control slope
+    (``peak ~ R^-1/2``), then shrunk by false position with the Illinois halving (a bisection
+    that uses the values; it keeps the bracket and converges in a few Riccati solves). A peak
+    that stops growing as ``R`` falls is bounded: the cheapest ``R`` tried is returned.
+    """
+    lo_f, hi_f = AUTO_BAND
+    target = 0.5 * (lo_f + hi_f) * limit
+
+    def f(x: float) -> float:
+        p = _peaks(model, _design(model, ctrl, {**w, kind: 10.0 ** x}), duration)[kind]
+        return float(np.log(max(p, 1e-300) / target))
+
+    tol = float(np.log(hi_f / lo_f)) / 2  # |f| within this: the peak is in the band
+    x0 = float(np.log10(w[kind]))
+    f0 = f(x0)
+    if abs(f0) <= tol:
+        return w[kind]
+    a, fa = x0, f0
+    slope = -0.5 * np.log(10.0)  # d f / d x of a cheap control, peak ~ R^-1/2
+    for _ in range(AUTO_STEPS):
+        step = float(np.clip(-fa / slope * 1.2, -3.0, 3.0))  # overshoot a little to bracket
+        if abs(step) < 0.05:
+            step = 0.05 if fa > 0 else -0.05
+        b = a + step
+        fb = f(b)
+        if fb != fa and (fb - fa) / (b - a) < 0:
+            slope = (fb - fa) / (b - a)
+        if abs(fb) <= tol:
+            return 10.0 ** b
+        if (fb > 0) != (fa > 0):
+            break
+        if fa < 0 and fb <= fa + 1e-3:  # cheaper control no longer raises the peak: it is bounded
+            return 10.0 ** a
+        a, fa = b, fb
+    else:
+        return 10.0 ** a
+    side = 0
+    for _ in range(AUTO_STEPS):
+        x = b - fb * (b - a) / (fb - fa)
+        fx = f(x)
+        if abs(fx) <= tol:
+            return 10.0 ** x
+        if (fx > 0) == (fb > 0):
+            b, fb = x, fx
+            if side == -1:
+                fa *= 0.5
+            side = -1
+        else:
+            a, fa = b, fb
+            b, fb = x, fx
+            side = 1
+    return 10.0 ** (a if fa < 0 else b)
 
 
 def closed_loop_matrix(A: np.ndarray, B: np.ndarray, K: np.ndarray) -> np.ndarray:

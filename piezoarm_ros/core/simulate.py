@@ -23,15 +23,27 @@ from .model import Model
 
 @dataclass(frozen=True)
 class Run:
-    """A simulated run sampled at ``t`` (s): states ``X`` (N+1 x 2n), voltages ``U`` (N+1 x m;
-    ``U[k]`` is the command answering ``X[k]``), tip states (N+1 x 6: x, y, theta, vx, vy, omega)."""
+    """A simulated run sampled at ``t`` (s): states ``X`` (N+1 x 2n), the full command vector
+    ``commands`` (N+1 x (m+2): patch voltages V, then ``τ_s, τ_e`` N·m; ``commands[k]`` answers
+    ``X[k]``), tip states (N+1 x 6: x, y, theta, vx, vy, omega)."""
 
     t: np.ndarray
     X: np.ndarray
-    U: np.ndarray
+    commands: np.ndarray
     tip: np.ndarray
     tip_rest: np.ndarray  # the undeformed tip state (the offset)
     label: str
+    n_patches: int
+
+    @property
+    def U(self) -> np.ndarray:
+        """The patch voltages (V), N+1 x m."""
+        return self.commands[:, : self.n_patches]
+
+    @property
+    def torques(self) -> np.ndarray:
+        """The joint torques ``τ_s, τ_e`` (N·m), N+1 x 2."""
+        return self.commands[:, self.n_patches :]
 
     @property
     def tip_displacement(self) -> np.ndarray:
@@ -48,7 +60,7 @@ def _steps(model: Model, duration: float | None, dt: float | None) -> tuple[int,
 
 def _finish(model: Model, t: np.ndarray, xs: np.ndarray, us: np.ndarray, label: str) -> Run:
     c, off = model.arm.tip_output()
-    return Run(t, xs, us, xs @ c.T + off, off, label)
+    return Run(t, xs, us, xs @ c.T + off, off, label, model.n_patches)
 
 
 CLIP_BLOCK = 64
@@ -59,7 +71,9 @@ def simulate_sampled(
     model: Model, design: LqrDesign | None, x0: np.ndarray | None = None,
     duration: float | None = None, dt: float | None = None,
 ) -> Run:
-    """The sampled loop (zero-order hold) every ``dt``; ``design=None`` gives zero volts.
+    """The sampled loop (zero-order hold) every ``dt`` on the full plant (``Model.ss_with_torques``:
+    every patch and both joint torques; inputs the design does not drive are held at 0);
+    ``design=None`` gives zero commands. Each command is clipped to its own limit.
 
     Row ``k`` of the record is ``[X_k, u_k]``, so ``[u_k, X_{k+1}]`` is contiguous in memory.
     One matrix-vector product a step writes it: ``[u_k; X_{k+1}] = [[-K], [Φ - Γ0 K]] X_k``.
@@ -74,11 +88,12 @@ def simulate_sampled(
     products are the same either way, so the record is the same to the last bit.
     """
     n_steps, dt = _steps(model, duration, dt)
-    disc = model.discrete(dt)
+    disc = model.discrete(dt, with_torques=True)
     x = model.arm.initial_state() if x0 is None else np.asarray(x0, dtype=float)
-    n, m = x.size, model.n_patches
-    k_gain = np.zeros((m, n)) if design is None else design.K
-    lim = math.inf if design is None else design.voltage_limit
+    n, m = x.size, model.ss_with_torques.B.shape[1]
+    k_gain = np.zeros((m, n)) if design is None else design.K_full
+    lim = np.full(m, math.inf) if design is None else design.full_limits
+    neg = -lim
     fused = np.vstack([-k_gain, disc.Phi - disc.Gamma0 @ k_gain])
     held = np.hstack([disc.Phi, disc.Gamma0])
     width = n + m
@@ -96,9 +111,9 @@ def simulate_sampled(
     while k < n_steps:
         if k < stepwise_until:
             step(states[k], out=blocks[k])
-            ul = commands[k].tolist()
-            if max(ul) > lim or min(ul) < -lim:
-                commands[k][:] = [lim if v > lim else (-lim if v < -lim else v) for v in ul]  # np.clip's values
+            uk = commands[k]
+            if (uk > lim).any() or (uk < neg).any():
+                np.clip(uk, neg, lim, out=uk)
                 redo(rows[k], out=states[k + 1])
                 stepwise_until = k + 1 + CLIP_BLOCK
             k += 1
@@ -109,18 +124,18 @@ def simulate_sampled(
         if design is None:
             k = end
             continue
-        over = np.flatnonzero(np.abs(u_all[k:end]).max(axis=1) > lim)
+        over = np.flatnonzero((np.abs(u_all[k:end]) > lim).any(axis=1))
         if over.size == 0:
             k = end
             continue
         j = k + int(over[0])  # steps k..j-1 stand; u_j is clipped and X_{j+1} redone
-        np.clip(commands[j], -lim, lim, out=commands[j])
+        np.clip(commands[j], neg, lim, out=commands[j])
         redo(rows[j], out=states[j + 1])
         k = j + 1
         stepwise_until = k + CLIP_BLOCK
     if design is not None:
         np.matmul(-k_gain, states[n_steps], out=commands[n_steps])
-        np.clip(commands[n_steps], -lim, lim, out=commands[n_steps])
+        np.clip(commands[n_steps], neg, lim, out=commands[n_steps])
     t = np.arange(n_steps + 1) * dt
     return _finish(model, t, rec[: n_steps + 1, :n], rec[: n_steps + 1, n:], "controlled" if design else "uncontrolled")
 
@@ -129,9 +144,10 @@ def simulate_continuous(
     model: Model, design: LqrDesign, x0: np.ndarray | None = None,
     duration: float | None = None, dt: float | None = None,
 ) -> Run:
-    """The paper's closed loop ``Ẋ = Ā X`` (Eq. 9) stepped exactly by ``e^{ĀΔt}``; ``u = -K X``."""
+    """The paper's closed loop ``Ẋ = Ā X`` (Eq. 9) stepped exactly by ``e^{ĀΔt}``; ``u = -K X``
+    (unclipped, over the full command vector; design with ``design_lqr(..., sampled=False)``)."""
     n_steps, dt = _steps(model, duration, dt)
-    a_bar = closed_loop_matrix(model.ss.A, model.ss.B, design.K)
+    a_bar = closed_loop_matrix(model.ss_with_torques.A, model.ss_with_torques.B, design.K_full)
     step = sla.expm(a_bar * dt)
     x = model.arm.initial_state() if x0 is None else np.asarray(x0, dtype=float)
     xs = np.empty((n_steps + 1, x.size))
@@ -139,7 +155,7 @@ def simulate_continuous(
     for k in range(n_steps):
         xs[k + 1] = step @ xs[k]
     t = np.arange(n_steps + 1) * dt
-    return _finish(model, t, xs, -(xs @ design.K.T), "continuous (Eq. 9)")
+    return _finish(model, t, xs, -(xs @ design.K_full.T), "continuous (Eq. 9)")
 
 
 @dataclass(frozen=True)
