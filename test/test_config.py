@@ -25,7 +25,22 @@ def base():
 def test_shipped_configurations_load_and_design(path):
     cfg = load_config(path)
     assert isinstance(cfg, Config) and cfg.source == path
-    design_lqr(build_model(cfg))
+    # the paper's weights are refused as a sampled loop (test_lqr); their continuous loop stands
+    design_lqr(build_model(cfg), sampled=not path.endswith("testbed_paper_weights.yaml"))
+
+
+def test_old_voltage_limit_key_gets_the_migration_line(tmp_path, base):
+    data = copy.deepcopy(base)
+    del data["actuators"]
+    data["controller"]["voltage_limit_v"] = 1000.0
+    path = tmp_path / "old.yaml"
+    path.write_text(yaml.safe_dump(data))
+    with pytest.raises(ConfigError) as info:
+        load_config(path)
+    text = str(info.value)
+    assert "\n" not in text
+    assert text.startswith(f"{path}: controller.voltage_limit_v: moved to actuators.patches.voltage_limit_v")
+    assert "voltage_limit_v: 1000.0" in text  # says what to write
 
 
 def test_testbed_is_the_printed_testbed():
@@ -71,10 +86,14 @@ BAD = [
     ("damping", {"kind": "rayleigh"}, r"damping: kind rayleigh with alpha_per_s = beta_s = 0"),
     ("damping", {"kind": "modal", "zeta": 1.5}, r"damping\.zeta: 1\.5 is not allowed \(allowed: a number in \[0, 0\.999\]\)"),
     ("simulation.dt_s", -0.001, r"simulation\.dt_s: -0\.001 is not allowed \(allowed: a number in \(0, 1\]\)"),
-    ("controller.voltage_limit_v", 0.0, r"controller\.voltage_limit_v: 0\.0 is not allowed \(allowed: a number > 0\)"),
+    ("actuators.patches.voltage_limit_v", 0.0, r"actuators\.patches\.voltage_limit_v: 0\.0 is not allowed \(allowed: a number > 0\)"),
+    ("actuators.elbow.torque_limit_nm", -5.0, r"actuators\.elbow\.torque_limit_nm: -5\.0 is not allowed \(allowed: a number > 0\)"),
+    ("controller.input_weight", "best", r"controller\.input_weight: 'best' is not allowed \(allowed: one of fixed, auto\)"),
+    ("actuators.patches.enabled", False, r"actuators: none enabled \(allowed: enable patches, shoulder or elbow\)"),
+    ("simulation.tip_displacement_m", [0.1], r"simulation\.tip_displacement_m: \[0\.1\] is not allowed \(allowed: a list of 2 numbers"),
     ("joints.shoulder.kx_n_per_m", -1.0e8, r"joints\.shoulder\.kx_n_per_m: -100000000\.0 is not allowed \(allowed: a number >= 0\)"),
     ("joints.wrist", [1, 2, 3], r"joints\.wrist: expected a mapping of keys, got list"),
-    ("simulation.initial_deformation", "slide", r"simulation\.initial_deformation: 'slide' is not allowed \(allowed: one of paper_text, slides, none\)"),
+    ("simulation.initial_deformation", "slide", r"simulation\.initial_deformation: 'slide' is not allowed \(allowed: one of paper_text, slides, static_tip_load, tip_impulse, none\)"),
     ("piezo.axial_force", "yes please", r"piezo\.axial_force: 'yes please' is not allowed \(allowed: true or false\)"),
     ("arm.upper_arm.angle_deg", 400.0, r"arm\.upper_arm\.angle_deg: 400\.0 is not allowed \(allowed: a number in \[-360, 360\]\)"),
 ]

@@ -47,7 +47,7 @@ def test_scalar_integrator_closed_forms(q, r):
 def test_testbed_riccati_residual_and_stability(cfg, changes):
     c = replace(cfg, **changes)
     m = build_model(c)
-    d = design_lqr(m, c.controller)
+    d = design_lqr(m, c.controller, sampled=changes is not PAPER_WEIGHTS)  # refused sampled: test_sampled_refusal
     # the paper's full 76-state CARE is the hardest: its residual is 9e-9 here
     assert d.residual < (2e-8 if changes is PAPER_WEIGHTS else 1e-10)
     if c.controller.design == "continuous":
@@ -76,7 +76,7 @@ def test_gain_agrees_with_python_control_and_slycot(cfg, model):
 def test_paper_weights_on_the_full_model_add_almost_no_damping(cfg):
     c = replace(cfg, **PAPER_WEIGHTS)
     m = build_model(c)
-    d = design_lqr(m, c.controller)
+    d = design_lqr(m, c.controller, sampled=False)
     _, zeta = damping_ratios(d.poles)
     assert np.all(zeta[:10] < 1e-4)  # MODEL.md: Q = I, R = I adds ~1e-8..1e-6: nothing visible
 
@@ -97,7 +97,7 @@ def test_energy_weight_is_twice_the_modal_energy(model, cfg):
 
 def test_sampled_loop_tends_to_the_continuous_loop(cfg):
     # without a voltage limit the DARE loop sampled at dt tends to the CARE loop (Eq. 9) at O(dt)
-    c = replace(cfg, **{"controller.voltage_limit_v": 1e12})
+    c = replace(cfg, **{"actuators.patches.voltage_limit_v": 1e12})
     m = build_model(c)
     cont = simulate_continuous(m, design_lqr(m, replace(c, **{"controller.design": "continuous"}).controller),
                                duration=1.0, dt=1e-4)
@@ -114,8 +114,8 @@ def test_sampled_loop_tends_to_the_continuous_loop(cfg):
 def test_voltage_limit_is_respected_and_control_helps(cfg, model):
     d = design_lqr(model)
     run = simulate_sampled(model, d, duration=3.0)
-    assert np.max(np.abs(run.U)) <= cfg.controller.voltage_limit_v
-    assert np.max(np.abs(run.U)) == cfg.controller.voltage_limit_v  # the paper's deformation saturates
+    assert np.max(np.abs(run.U)) <= cfg.actuators.patches.voltage_limit_v
+    assert np.max(np.abs(run.U)) == cfg.actuators.patches.voltage_limit_v  # the paper's deformation saturates
     free = simulate_sampled(model, None, duration=3.0)
     # modal energy of the controlled modes is lower at the end of the controlled run
     energy = lambda x: np.sum(model.modal_coordinates(x)[..., [*range(3, 6)]] ** 2)  # noqa: E731
@@ -128,4 +128,4 @@ def test_unreachable_rigid_mode_gives_a_clear_design_error(cfg):
     with pytest.raises(DesignError, match=r"mode 1 \(0 Hz\) is undamped and not reachable"):
         design_lqr(m, c.controller)
     with pytest.raises(DesignError, match="likely cause"):
-        design_lqr(m, replace(c, **PAPER_WEIGHTS).controller)
+        design_lqr(m, replace(c, **PAPER_WEIGHTS).controller, sampled=False)

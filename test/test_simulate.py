@@ -22,9 +22,10 @@ def test_sampled_loop_is_the_plain_recursion(model):
     loop differs by rounding only: 8e-12 relative after 20 000 steps)."""
     d = design_lqr(model)
     run = simulate_sampled(model, d, duration=2.0)
-    disc = model.discrete()
+    disc = model.discrete()  # the patches-only pair: the torque columns are held at 0 here
     x = model.arm.initial_state()
     lim = d.voltage_limit
+    assert np.all(run.torques == 0)
     for k in range(2000):
         u = np.clip(-d.K @ x, -lim, lim)
         assert np.allclose(run.U[k], u, rtol=0, atol=1e-9 * lim)
@@ -41,14 +42,14 @@ def test_block_checked_limit_gives_the_step_checked_record_bit_for_bit(model):
     from piezoarm_ros.core import simulate as sim
 
     free = design_lqr(model)
-    unlimited = dataclasses.replace(free, voltage_limit=np.inf)
+    unlimited = dataclasses.replace(free, limits=np.full_like(free.limits, np.inf))
     u_free = simulate_sampled(model, unlimited, duration=2.0).U
     lim = float(np.quantile(np.abs(u_free).max(axis=1), 0.97))  # a few short runs of clipping
-    d = dataclasses.replace(free, voltage_limit=lim)
+    d = dataclasses.replace(free, limits=np.full_like(free.limits, lim))
     run = simulate_sampled(model, d, duration=2.0)
-    disc = model.discrete()
-    n, m = model.n_states, model.n_patches
-    fused = np.vstack([-d.K, disc.Phi - disc.Gamma0 @ d.K])
+    disc = model.discrete(with_torques=True)  # the plant: every patch and both torques (held at 0)
+    n, m = model.n_states, model.n_patches + 2
+    fused = np.vstack([-d.K_full, disc.Phi - disc.Gamma0 @ d.K_full])
     held = np.hstack([disc.Phi, disc.Gamma0])
     rec = np.zeros((2002, n + m))
     rec[0, :n] = model.arm.initial_state()
@@ -61,7 +62,7 @@ def test_block_checked_limit_gives_the_step_checked_record_bit_for_bit(model):
             np.clip(rec[k, n:], -lim, lim, out=rec[k, n:])
             np.matmul(held, rec[k], out=rec[k + 1, :n])
     assert 0 < clipped < 2000 - 2 * sim.CLIP_BLOCK  # some blocks clip, most do not
-    assert np.array_equal(run.X[:2001], rec[:2001, :n]) and np.array_equal(run.U[:2000], rec[:2000, n:])
+    assert np.array_equal(run.X[:2001], rec[:2001, :n]) and np.array_equal(run.commands[:2000], rec[:2000, n:])
     assert np.max(np.abs(run.U)) <= lim
 
 

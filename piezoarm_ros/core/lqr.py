@@ -374,7 +374,11 @@ def check_sampled_loop(model: Model, design: LqrDesign) -> None:
     bad = z[np.abs(z) > 1 + SAMPLED_RADIUS_TOLERANCE]
     if bad.size == 0:
         return
-    hz = np.unique(np.round(np.abs(np.angle(bad)) / (2 * np.pi * design.dt), 1))
+    # name each unstable pole by the open-loop mode it sits next to: above Nyquist the angle of
+    # z is aliased, the mode's own frequency is what a user can find in the model
+    z_open = np.exp(1j * model.modes.omega * design.dt)
+    nearest = [int(np.argmin(np.minimum(np.abs(z_open - p), np.abs(np.conj(z_open) - p)))) for p in bad]
+    hz = np.unique(np.round(model.modes.frequencies_hz[nearest], 1))
     names = ", ".join(f"{f:.4g}" for f in hz[:8]) + (" ..." if hz.size > 8 else "")
     raise DesignError(
         f"LQR design refused: the sampled loop at dt {design.dt:g} s is unstable on the full plant (spectral radius "
