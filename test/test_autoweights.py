@@ -1,0 +1,57 @@
+"""``controller.input_weight: auto``: the chosen weights put the peak command of each actuator
+kind within 1 % below its limit over the configured run, so the loop never saturates."""
+import dataclasses
+import os
+
+import numpy as np
+import pytest
+
+from piezoarm_ros.core.config import load_config, replace
+from piezoarm_ros.core.lqr import design_lqr
+from piezoarm_ros.core.model import build_model
+from piezoarm_ros.core.simulate import simulate_sampled
+
+ROOT = os.path.dirname(os.path.dirname(os.path.abspath(__file__)))
+
+
+@pytest.fixture(scope="module")
+def hybrid():
+    cfg = load_config(os.path.join(ROOT, "config", "testbed_hybrid.yaml"))
+    model = build_model(cfg)
+    return cfg, model, design_lqr(model)
+
+
+def test_auto_peaks_are_within_one_percent_below_each_limit(hybrid):
+    cfg, model, d = hybrid
+    assert cfg.controller.input_weight == "auto" and set(d.input_weights) == {"patches", "motors"}
+    run = simulate_sampled(model, d)  # the configured disturbance and duration (60 s)
+    assert run.t[-1] == pytest.approx(cfg.simulation.duration_s)
+    patches = np.abs(run.U).max()
+    motors = np.abs(run.torques).max()
+    v_lim, t_lim = cfg.actuators.patches.voltage_limit_v, cfg.actuators.shoulder.torque_limit_nm
+    assert 0.99 * v_lim <= patches <= v_lim and patches < v_lim
+    assert 0.99 * t_lim <= motors <= t_lim and motors < t_lim
+    # never saturates: the clipped loop is the unclipped one
+    free = simulate_sampled(model, dataclasses.replace(d, limits=np.full_like(d.limits, np.inf)))
+    assert np.array_equal(free.commands, run.commands)
+
+
+def test_auto_weights_are_the_fixed_weights_they_report(hybrid):
+    cfg, model, d = hybrid
+    fixed = replace(cfg, **{"controller.input_weight": "fixed",
+                            "controller.input_weight_per_v2": d.input_weights["patches"],
+                            "controller.input_weight_per_n2m2": d.input_weights["motors"]})
+    again = design_lqr(model, fixed.controller)
+    np.testing.assert_array_equal(again.K, d.K)
+    np.testing.assert_array_equal(np.diag(d.R), [d.input_weights["patches"]] * 5 + [d.input_weights["motors"]] * 2)
+
+
+def test_auto_with_patches_only(hybrid):
+    cfg, _, _ = hybrid
+    c = replace(cfg, **{"actuators.shoulder.enabled": False, "actuators.elbow.enabled": False,
+                        "simulation.duration_s": 20.0})
+    m = build_model(c)
+    d = design_lqr(m)
+    assert set(d.input_weights) == {"patches"}
+    peak = np.abs(simulate_sampled(m, d).U).max()
+    assert 0.99 * 1000.0 <= peak < 1000.0
