@@ -160,13 +160,13 @@ def weights(model: Model, ctrl: ControllerConfig, input_weights: dict | None = N
         q = ctrl.state_weight * np.eye(2 * n)
     else:
         nm = _mode_count(model, ctrl)
-        wm = np.zeros(n)
+        wm = np.full(n, ctrl.residual_weight)
         wm[:nm] = 1.0
-        wm[nm:] = ctrl.residual_weight
-        mphi = model.arm.system.M @ model.modes.shapes
+        kept = n if ctrl.residual_weight > 0 else nm  # the weighted modes only
+        mphi = model.arm.system.M @ model.modes.shapes[:, :kept]
         q = np.zeros((2 * n, 2 * n))
-        q[:n, :n] = mphi @ np.diag(wm * model.modes.omega ** 2) @ mphi.T
-        q[n:, n:] = mphi @ np.diag(wm) @ mphi.T
+        q[:n, :n] = mphi @ np.diag(wm[:kept] * model.modes.omega[:kept] ** 2) @ mphi.T  # wm = 1: exact
+        q[n:, n:] = (mphi * wm[:kept]) @ mphi.T if ctrl.residual_weight > 0 else mphi @ mphi.T
         q = 0.5 * ctrl.state_weight * (q + q.T)
     w = input_weights or fixed_input_weights(ctrl)
     inputs = enabled_inputs(model)
@@ -192,9 +192,23 @@ def _design_mode_count(model: Model, ctrl: ControllerConfig) -> int:
     return nm
 
 
+def _columns(mat: np.ndarray, cols: np.ndarray) -> np.ndarray:
+    """``mat[:, cols]``, as a slice when the columns are contiguous (a patches-only design then
+    forms the very products of the patches-only model, to the last bit)."""
+    if cols.size and np.array_equal(cols, np.arange(cols[0], cols[0] + cols.size)):
+        return mat[:, cols[0] : cols[0] + cols.size]
+    return mat[:, cols]
+
+
+def _input_words(model: Model) -> str:
+    kinds = set(enabled_inputs(model).kinds)
+    return {frozenset({"patches"}): "the patches", frozenset({"motors"}): "the joint motors"}.get(
+        frozenset(kinds), "the patches and joint motors")
+
+
 def _input_loads(model: Model) -> np.ndarray:
     """The generalized load matrix of the enabled inputs (``n x m``)."""
-    return model.arm.system.F[:, enabled_inputs(model).columns]
+    return _columns(model.arm.system.F, enabled_inputs(model).columns)
 
 
 def _relative_residual(res: np.ndarray, *terms: np.ndarray) -> float:
@@ -207,7 +221,7 @@ def _reachability_hint(model: Model, nm: int) -> str:
     phi = model.modes.shapes[:, :nm]
     b = np.linalg.norm(phi.T @ _input_loads(model), axis=1)
     i = int(np.argmin(b / max(b.max(), 1e-300)))
-    return (f"mode {i + 1} ({model.modes.frequencies_hz[i]:.4g} Hz) is the least reachable from the enabled inputs "
+    return (f"mode {i + 1} ({model.modes.frequencies_hz[i]:.4g} Hz) is the least reachable from {_input_words(model)} "
             f"(modal input {b[i] / max(b.max(), 1e-300):.2e} of the largest)")
 
 
@@ -224,7 +238,7 @@ def _refuse_unreachable_undamped_modes(model: Model, nm: int) -> None:
     for i in np.flatnonzero((rel < UNREACHABLE) & (modal_c <= 0)):
         raise DesignError(
             f"LQR design impossible: mode {i + 1} ({model.modes.frequencies_hz[i]:.4g} Hz) is undamped and not "
-            f"reachable from the enabled inputs (modal input {rel[i]:.1e} of the largest); likely cause: a free joint "
+            f"reachable from {_input_words(model)} (modal input {rel[i]:.1e} of the largest); likely cause: a free joint "
             f"(k_theta = 0) makes a rigid-body mode the patches' internal moments cannot move; give the joint "
             f"stiffness, add damping, or design on fewer modes (controller.order: modal)")
 
@@ -277,7 +291,7 @@ def design_system(model: Model, ctrl: ControllerConfig, input_weights: dict | No
     q_phys, r = weights(model, ctrl, input_weights)
     cols = enabled_inputs(model).columns
     if ctrl.order == "full":
-        return DesignSystem(model.ss_with_torques.A, model.ss_with_torques.B[:, cols], q_phys, r, None)
+        return DesignSystem(model.ss.A, _columns(model.ss_with_torques.B, cols), q_phys, r, None)
     n = model.arm.n_dof
     nm = _design_mode_count(model, ctrl)
     phi = model.modes.shapes[:, :nm]
@@ -288,7 +302,7 @@ def design_system(model: Model, ctrl: ControllerConfig, input_weights: dict | No
         [np.zeros((nm, nm)), np.eye(nm)],
         [-np.diag(model.modes.omega[:nm] ** 2), -phi.T @ model.C @ phi],
     ])
-    b = np.vstack([np.zeros((nm, cols.size)), phi.T @ model.arm.system.F[:, cols]])
+    b = np.vstack([np.zeros((nm, cols.size)), phi.T @ _columns(model.arm.system.F, cols)])
     filt = np.zeros((2 * nm, 2 * n))
     phi_m = phi.T @ model.arm.system.M
     filt[:nm, :n] = phi_m

@@ -39,9 +39,21 @@ class Model:
         return self.ss.n_states
 
     def discrete(self, dt: float | None = None, with_torques: bool = False) -> Discrete:
-        """Exact discretization at ``dt`` (default: ``simulation.dt_s``)."""
-        ss = self.ss_with_torques if with_torques else self.ss
-        return discretize(ss.A, ss.B, self.config.simulation.dt_s if dt is None else dt)
+        """Exact discretization at ``dt`` (default: ``simulation.dt_s``), of the patch inputs or
+        of the full plant (``ss_with_torques``).
+
+        ``Φ`` and the patch columns of ``Γ0, Γ1`` are always those of the patches-only pair, the
+        torque columns come from the pair of the torques alone (``Γ`` is linear in ``B``): one
+        ``Φ`` whichever inputs are used, and no loss of precision from putting the torque columns,
+        of a very different scale, into the patches' exponential (measured: it doubled the
+        rounding error of a 10 000-step run)."""
+        dt = self.config.simulation.dt_s if dt is None else dt
+        d = discretize(self.ss.A, self.ss.B, dt)
+        if not with_torques:
+            return d
+        m = self.n_patches
+        t = discretize(self.ss_with_torques.A, self.ss_with_torques.B[:, m:], dt)
+        return Discrete(d.Phi, np.hstack([d.Gamma0, t.Gamma0]), np.hstack([d.Gamma1, t.Gamma1]), d.dt)
 
     def modal_coordinates(self, x: np.ndarray) -> np.ndarray:
         """``[η, η̇]`` with ``η = Φᵀ M q`` (the modal filter) for a state or a stack of states."""

@@ -94,7 +94,10 @@ def simulate_sampled(
     k_gain = np.zeros((m, n)) if design is None else design.K_full
     lim = np.full(m, math.inf) if design is None else design.full_limits
     neg = -lim
-    fused = np.vstack([-k_gain, disc.Phi - disc.Gamma0 @ k_gain])
+    if design is None:
+        fused = np.vstack([-k_gain, disc.Phi])
+    else:  # Γ0 K over the driven inputs only: the same products as a patches-only loop
+        fused = np.vstack([-k_gain, disc.Phi - np.ascontiguousarray(disc.Gamma0[:, design.input_columns]) @ design.K])
     held = np.hstack([disc.Phi, disc.Gamma0])
     width = n + m
     rec = np.zeros((n_steps + 2, width))  # one spare row: the last step writes X_{N+1}'s place
@@ -147,7 +150,8 @@ def simulate_continuous(
     """The paper's closed loop ``Ẋ = Ā X`` (Eq. 9) stepped exactly by ``e^{ĀΔt}``; ``u = -K X``
     (unclipped, over the full command vector; design with ``design_lqr(..., sampled=False)``)."""
     n_steps, dt = _steps(model, duration, dt)
-    a_bar = closed_loop_matrix(model.ss_with_torques.A, model.ss_with_torques.B, design.K_full)
+    ss = model.ss_with_torques
+    a_bar = closed_loop_matrix(ss.A, ss.B[:, design.input_columns], design.K)  # the driven inputs only
     step = sla.expm(a_bar * dt)
     x = model.arm.initial_state() if x0 is None else np.asarray(x0, dtype=float)
     xs = np.empty((n_steps + 1, x.size))
