@@ -79,7 +79,9 @@ def test_design_uses_exactly_the_enabled_inputs(hybrid):
 
 
 def test_hybrid_sampled_loop_is_the_zoh_recursion_of_an_independent_discretization(hybrid):
-    """X_{k+1} = Φ X_k + Γ0 clip(-K X_k) with (Φ, Γ0) from scipy's cont2discrete (ZOH)."""
+    """X_{k+1} = Φ X_k + Γ0 clip(-K X_k) with (Φ, Γ0) from scipy's cont2discrete (ZOH); the two
+    exponentials round differently (1e-8 relative after 500 steps, measured), a wrong input
+    column would differ at O(1)."""
     m = build_model(replace(hybrid, **{"controller.input_weight": "fixed", "controller.input_weight_per_n2m2": 1e-6}))
     d = design_lqr(m)
     run = simulate_sampled(m, d, duration=0.5)
@@ -92,10 +94,10 @@ def test_hybrid_sampled_loop_is_the_zoh_recursion_of_an_independent_discretizati
     for k in range(500):
         u = np.clip(d.K_full @ -x, -lim, lim)
         clipped += bool(np.any(np.abs(d.K_full @ x) > lim))
-        np.testing.assert_allclose(run.commands[k], u, rtol=0, atol=1e-8 * lim.max())
+        np.testing.assert_allclose(run.commands[k], u, rtol=0, atol=1e-7 * lim.max())
         x = phi @ x + gam @ u
-        np.testing.assert_allclose(run.X[k + 1], x, rtol=0, atol=1e-8 * np.abs(x).max())
-    assert np.abs(run.torques).max() > 1.0  # the motors act
+        np.testing.assert_allclose(run.X[k + 1], x, rtol=0, atol=1e-7 * np.abs(x).max())
+    assert np.abs(run.torques).max() > 1.0 and clipped > 0  # the motors act, and the clamp does
 
 
 def test_paper_weights_sampled_at_1_ms_are_refused_naming_the_frequencies():

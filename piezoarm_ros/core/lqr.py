@@ -446,6 +446,9 @@ def auto_input_weights(model: Model, ctrl: ControllerConfig) -> LqrDesign:
 
 
 def _auto_input_weights(model: Model, ctrl: ControllerConfig) -> LqrDesign:
+    if not np.any(model.arm.initial_state()):
+        raise DesignError("controller.input_weight auto: the configured run starts at rest (simulation."
+                          "initial_deformation none), so no peak command to fit; set a disturbance or input_weight: fixed")
     inputs = enabled_inputs(model)
     limit = {kind: float(inputs.limits[list(inputs.kinds).index(kind)]) for kind in dict.fromkeys(inputs.kinds)}
     w = {k: v for k, v in fixed_input_weights(ctrl).items() if k in limit}
