@@ -54,7 +54,8 @@ damping:
 controller:
   # Hybrid: the patches and both joint motors (actuators above), from a physical disturbance.
   # ASSUMPTION (our design, see README): energy weights, the first 6 modes at 1 and every other
-  # mode at residual_weight, the discrete Riccati equation on all modes (modal coordinates,
+  # mode at residual_weight, plus the tip displacement (the slowest payload mode holds
+  # little energy per metre of tip motion: energy weights alone leave it), the discrete Riccati equation on all modes (modal coordinates,
   # fed back through the modal filter), R per actuator kind chosen by `auto` so that the peak
   # voltage and the peak torque of this run sit within 1 % below their limits (no saturation).
   weights: energy
@@ -65,6 +66,7 @@ controller:
   order: modal
   modes: 6                  # the weighted modes: their energy costs 1
   residual_weight: 0.001    # every other mode's energy costs 1e-3: the design sees and does not pump them (spillover)
+  tip_weight_per_m2: 1.0e3   # plus the squared tip displacement: about 2 E0 / d0^2 of the 0.1 m static tip load (E0 = 5.6 J)
   modal_order: 38           # the Riccati equation on all 38 modes (the whole printed mesh, refine 1)
   design: discrete
   dt_s: 0.001

@@ -131,6 +131,9 @@ class ControllerConfig:
     residual_weight: float = _f("energy weights: weight of the other modes' energy relative to the first `modes` "
                                 "(0: unweighted); with order full or modal over more modes, it keeps the control from "
                                 "pumping energy into them (spillover)", 0.0, lo=0.0)
+    tip_weight_per_m2: float = _f("added to Q: this weight times the squared tip displacement (X and Y, m^2); "
+                                  "0: none. Energy weights see little of the slowest payload mode, whose energy per "
+                                  "metre of tip motion is small", 0.0, lo=0.0)
     modal_order: int = _f("order modal: number of modes the Riccati equation is solved on (0: `modes`)", 0, lo=0, hi=10000)
     design: str = _f("continuous: CARE (the paper, Eq. 7); discrete: DARE for the pair sampled at dt_s with "
                      "zero-order hold", choices=("continuous", "discrete"))

@@ -154,7 +154,7 @@ class LqrDesign:
 
 def weights(model: Model, ctrl: ControllerConfig, input_weights: dict | None = None) -> tuple[np.ndarray, np.ndarray]:
     """Physical-coordinate ``Q`` (``2n x 2n``) and ``R`` (over the enabled inputs) of a controller
-    config; ``input_weights`` (``{"patches": 1/V², "motors": 1/(N·m)²}``) overrides the fixed ones."""
+    config (plus ``tip_weight_per_m2 CᵀC`` with ``C`` the tip position rows, if set); ``input_weights`` (``{"patches": 1/V², "motors": 1/(N·m)²}``) overrides the fixed ones."""
     n = model.arm.n_dof
     if ctrl.weights == "identity":
         q = ctrl.state_weight * np.eye(2 * n)
@@ -168,6 +168,9 @@ def weights(model: Model, ctrl: ControllerConfig, input_weights: dict | None = N
         q[:n, :n] = mphi @ np.diag(wm[:kept] * model.modes.omega[:kept] ** 2) @ mphi.T  # wm = 1: exact
         q[n:, n:] = (mphi * wm[:kept]) @ mphi.T if ctrl.residual_weight > 0 else mphi @ mphi.T
         q = 0.5 * ctrl.state_weight * (q + q.T)
+    if ctrl.tip_weight_per_m2 > 0:
+        c_tip = model.arm.tip_output()[0][:2]  # X, Y of node 11 from the state
+        q = q + ctrl.tip_weight_per_m2 * (c_tip.T @ c_tip)
     w = input_weights or fixed_input_weights(ctrl)
     inputs = enabled_inputs(model)
     return q, np.diag([w[k] for k in inputs.kinds])
