@@ -5,21 +5,34 @@
 Riccati equation (DARE) of the pair discretized with zero-order hold, with the per-step
 weights ``Q Δt``, ``R Δt`` (the DARE gain tends to the CARE gain as ``Δt → 0``).
 
+The inputs are the enabled ``actuators`` (:func:`enabled_inputs`): the patch voltages (V) and
+the joint motor torques ``τ_s, τ_e`` (N·m), columns of the plant's full command vector
+``u = [e; τ_s, τ_e]`` (``Model.ss_with_torques``; a disabled input is held at 0).
+
 Two orders of design:
 
 - ``full``: the Riccati equation of the whole FE state (the paper);
-- ``modal``: the Riccati equation of the first ``N`` modes ``z = [η, η̇]``, ``η = Φ_Nᵀ M q``;
-  the gain acts on the physical state through this modal filter,
-  ``K_X = K_z blockdiag(Φ_Nᵀ M, Φ_Nᵀ M)``, so the closed loop is block-triangular in modal
-  coordinates: the designed poles plus the untouched open-loop poles of the other modes.
+- ``modal``: the Riccati equation of the first ``N`` modes (``modal_order``, default ``modes``)
+  ``z = [η, η̇]``, ``η = Φ_Nᵀ M q``; the gain acts on the physical state through this modal
+  filter, ``K_X = K_z blockdiag(Φ_Nᵀ M, Φ_Nᵀ M)``, so the closed loop is block-triangular in
+  modal coordinates: the designed poles plus the untouched open-loop poles of the other modes.
+  Those modes are still driven by the commands (spillover: on an undamped plant their energy
+  only grows); solving on all modes with their energy weighted (``residual_weight``) avoids it.
 
 Weights (in physical state coordinates, then projected for a modal design):
 
 - ``identity``: ``Q = q I`` (the paper's ``Q = I`` with ``q = 1``);
-- ``energy``: ``Xᵀ Q X = q Σ_{i≤N} (ω_i² η_i² + η̇_i²)``, twice the modal energy (J/kg·kg) of
-  the first ``N`` modes: ``Q = q blockdiag(M Φ_N Ω_N² Φ_Nᵀ M, M Φ_N Φ_Nᵀ M)``.
+- ``energy``: ``Xᵀ Q X = q Σ_i w_i (ω_i² η_i² + η̇_i²)``, twice the modal energy (J/kg·kg),
+  ``w_i = 1`` for the first ``modes`` modes and ``residual_weight`` for the others:
+  ``Q = q blockdiag(M Φ W Ω² Φᵀ M, M Φ W Φᵀ M)``;
+- plus ``tip_weight_per_m2 CᵀC`` with ``C`` the tip position rows (X, Y of node 11), if set.
 
-``R = r I`` in 1/V².
+``R`` is diagonal: ``input_weight_per_v2`` (1/V²) for a patch, ``input_weight_per_n2m2``
+(1/(N·m)²) for a motor, or with ``input_weight: auto`` one scale per kind chosen so that the
+configured run never saturates (:func:`auto_input_weights`).
+
+A gain is used sampled (zero-order hold at ``dt``) on the full plant: :func:`design_lqr` refuses
+one whose ``Φ - Γ0 K_full`` has a pole beyond ``|z| = 1 +`` :data:`SAMPLED_RADIUS_TOLERANCE`.
 """
 from __future__ import annotations
 
@@ -42,9 +55,10 @@ SAMPLED_RADIUS_TOLERANCE = 1e-9
 """How far above 1 the sampled full-plant spectral radius may be and still count as ``|z| = 1``.
 
 A modal design leaves the other modes of the undamped plant exactly on the unit circle
-(block-triangular closed loop); the exponential and the eigensolver put them at
-``|z| - 1`` of a few 1e-13 on the testbeds. The paper's weights at 1 ms are at +1.4e-6: the
-tolerance sits between them, three decades from each."""
+(block-triangular closed loop); the exponential and the eigensolver put them at ``|z| - 1``
+of 1e-14 to 1e-13 on the shipped testbeds (printed and realistic, 6 or 12 modes, patches or
+hybrid). The paper's weights at 1 ms are at +1.4e-6 (MODEL.md section 4). The tolerance sits
+four decades above the first and three below the second."""
 
 AUTO_BAND = (0.99, 1.0)
 """``auto`` input weights: the peak command of each actuator kind ends in this fraction of its limit."""
