@@ -9,9 +9,9 @@ import scipy.linalg as sla
 from piezoarm_ros.core.config import load_config
 from piezoarm_ros.core.estimator import (
     Estimator, check_observable, design_measurement, design_model, kalman_gain, lqg_closed_loop,
-    process_noise_input, unstable_modes,
+    process_noise_input,
 )
-from piezoarm_ros.core.lqr import dare
+from piezoarm_ros.core.lqr import dare, name_poles
 from piezoarm_ros.core.model import build_model
 from piezoarm_ros.core.sensors import SensorModel, SensorSpec, build_sensor_model
 from piezoarm_ros.errors import DesignError
@@ -126,9 +126,10 @@ def test_full_plant_lqg_loop_spectrum_and_unstable_frequencies(model):
         up = u
         xi = cl @ xi
     assert np.allclose(xi, np.concatenate([x, est.prior, up]), rtol=1e-9, atol=1e-12)
-    # A pole pair just outside the unit circle is named by its frequency.
-    z = np.exp((0.001 + 2j * np.pi * 50.0) * DT)
-    assert list(unstable_modes(np.array([z, z.conjugate(), 0.5]), DT, 1e-9)) == [50.0]
+    # A pole just outside the unit circle next to mode 3 is named by mode 3's frequency.
+    f3 = model.modes.frequencies_hz[2]
+    z = np.exp((1e-3 + 2j * np.pi * f3) * DT)
+    assert name_poles(model, np.array([z, z.conjugate()]), DT) == f"{round(f3, 4):.4g}"
 
 
 def test_a_sensor_set_blind_to_a_mode_is_refused_naming_it(model):

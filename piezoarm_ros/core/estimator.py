@@ -225,13 +225,7 @@ def lqg_closed_loop(phi: np.ndarray, gamma: np.ndarray, sensors: SensorModel, dm
     return np.vstack([top, mid, u])
 
 
-def unstable_modes(eigs: np.ndarray, dt: float, tolerance: float) -> np.ndarray:
-    """Frequencies (Hz, ascending, one per pole pair) of sampled poles with ``|z| > 1 + tolerance``."""
-    bad = eigs[np.abs(eigs) > 1 + tolerance]
-    return np.unique(np.round(np.abs(np.angle(bad)) / (2 * np.pi * dt), 6))
-
-
 __all__ = [
     "DesignModel", "Estimator", "KalmanGain", "check_observable", "design_measurement", "design_model",
-    "kalman_gain", "lqg_closed_loop", "process_noise_input", "unstable_modes",
+    "kalman_gain", "lqg_closed_loop", "process_noise_input",
 ]

@@ -398,6 +398,17 @@ def sampled_radius(model: Model, K_full: np.ndarray, dt: float) -> float:
     return float(np.max(np.abs(np.linalg.eigvals(sampled_loop(model, K_full, dt)))))
 
 
+def name_poles(model: Model, poles: np.ndarray, dt: float) -> str:
+    """The frequencies (Hz) of the open-loop modes that sampled poles sit next to, as a short list.
+
+    Above Nyquist the angle of ``z`` is aliased; the mode's own frequency is what a user can find
+    in the model (``piezoarm modes``)."""
+    z_open = np.exp(1j * model.modes.omega * dt)
+    nearest = [int(np.argmin(np.minimum(np.abs(z_open - p), np.abs(np.conj(z_open) - p)))) for p in poles]
+    hz = np.unique(np.round(model.modes.frequencies_hz[nearest], 4))
+    return ", ".join(f"{f:.4g}" for f in hz[:8]) + (" ..." if hz.size > 8 else "")
+
+
 def check_sampled_loop(model: Model, design: LqrDesign) -> None:
     """Refuse a gain whose sampled full-plant loop has a pole outside ``|z| = 1 +``
     :data:`SAMPLED_RADIUS_TOLERANCE`, naming the unstable frequencies (Hz)."""
@@ -405,12 +416,7 @@ def check_sampled_loop(model: Model, design: LqrDesign) -> None:
     bad = z[np.abs(z) > 1 + SAMPLED_RADIUS_TOLERANCE]
     if bad.size == 0:
         return
-    # name each unstable pole by the open-loop mode it sits next to: above Nyquist the angle of
-    # z is aliased, the mode's own frequency is what a user can find in the model
-    z_open = np.exp(1j * model.modes.omega * design.dt)
-    nearest = [int(np.argmin(np.minimum(np.abs(z_open - p), np.abs(np.conj(z_open) - p)))) for p in bad]
-    hz = np.unique(np.round(model.modes.frequencies_hz[nearest], 1))
-    names = ", ".join(f"{f:.4g}" for f in hz[:8]) + (" ..." if hz.size > 8 else "")
+    names = name_poles(model, bad, design.dt)
     raise DesignError(
         f"LQR design refused: the sampled loop at dt {design.dt:g} s is unstable on the full plant (spectral radius "
         f"1 + {np.max(np.abs(bad)) - 1:.2g}, poles at {names} Hz; |z| <= 1 + {SAMPLED_RADIUS_TOLERANCE:g} allowed); "

@@ -51,14 +51,16 @@ class Run:
         return self.tip[:, :2] - self.tip_rest[:2]
 
 
-def _steps(model: Model, duration: float | None, dt: float | None) -> tuple[int, float]:
+def run_length(model: Model, duration: float | None, dt: float | None) -> tuple[int, float]:
+    """``(steps, dt)`` of a run: the configured duration and step unless given."""
     sim = model.config.simulation
     dt = sim.dt_s if dt is None else dt
     duration = sim.duration_s if duration is None else duration
     return int(round(duration / dt)), dt
 
 
-def _finish(model: Model, t: np.ndarray, xs: np.ndarray, us: np.ndarray, label: str) -> Run:
+def finish_run(model: Model, t: np.ndarray, xs: np.ndarray, us: np.ndarray, label: str) -> Run:
+    """The :class:`Run` of sampled states and full command vectors, with the tip outputs."""
     c, off = model.arm.tip_output()
     return Run(t, xs, us, xs @ c.T + off, off, label, model.n_patches)
 
@@ -87,7 +89,7 @@ def simulate_sampled(
     at a time (checking every command) until :data:`CLIP_BLOCK` steps pass without clipping. The
     products are the same either way, so the record is the same to the last bit.
     """
-    n_steps, dt = _steps(model, duration, dt)
+    n_steps, dt = run_length(model, duration, dt)
     disc = model.discrete(dt, with_torques=True)
     x = model.arm.initial_state() if x0 is None else np.asarray(x0, dtype=float)
     n, m = x.size, model.ss_with_torques.B.shape[1]
@@ -140,7 +142,7 @@ def simulate_sampled(
         np.matmul(-k_gain, states[n_steps], out=commands[n_steps])
         np.clip(commands[n_steps], neg, lim, out=commands[n_steps])
     t = np.arange(n_steps + 1) * dt
-    return _finish(model, t, rec[: n_steps + 1, :n], rec[: n_steps + 1, n:], "controlled" if design else "uncontrolled")
+    return finish_run(model, t, rec[: n_steps + 1, :n], rec[: n_steps + 1, n:], "controlled" if design else "uncontrolled")
 
 
 def simulate_continuous(
@@ -149,7 +151,7 @@ def simulate_continuous(
 ) -> Run:
     """The paper's closed loop ``Ẋ = Ā X`` (Eq. 9) stepped exactly by ``e^{ĀΔt}``; ``u = -K X``
     (unclipped, over the full command vector; design with ``design_lqr(..., sampled=False)``)."""
-    n_steps, dt = _steps(model, duration, dt)
+    n_steps, dt = run_length(model, duration, dt)
     ss = model.ss_with_torques
     a_bar = closed_loop_matrix(ss.A, ss.B[:, design.input_columns], design.K)  # the driven inputs only
     step = sla.expm(a_bar * dt)
@@ -159,7 +161,7 @@ def simulate_continuous(
     for k in range(n_steps):
         xs[k + 1] = step @ xs[k]
     t = np.arange(n_steps + 1) * dt
-    return _finish(model, t, xs, -(xs @ design.K_full.T), "continuous (Eq. 9)")
+    return finish_run(model, t, xs, -(xs @ design.K_full.T), "continuous (Eq. 9)")
 
 
 @dataclass(frozen=True)
