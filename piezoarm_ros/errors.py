@@ -47,3 +47,9 @@ class NodeFailure(PiezoarmError):
     """A launched node exited early or failed; the message names it."""
 
     exit_code = 4
+
+
+def one_line(exc: BaseException | str) -> str:
+    """An exception's text (or any text) on one line, runs of whitespace as one space: the form
+    every error message quoting another library's error uses."""
+    return " ".join(str(exc).split())

@@ -9,24 +9,17 @@ allowed. ``piezoarm schema`` prints the schema. Units are SI and in the key name
 from __future__ import annotations
 
 import dataclasses
-import math
 import os
-import re
-import typing
 from dataclasses import dataclass, field
 from typing import Any
 
 import yaml
 
 from ..errors import ConfigError
+from .schema import _allowed, _build, _check_scalar, _describe, _f, _Loader, to_dict  # noqa: F401
+from .schema import schema_text as _schema_text
 
 PAPER_ELEMENTS = range(1, 11)  # the paper's element numbers: 1-5 forearm, 6-10 up-arm
-
-
-def _f(doc: str, default: Any = dataclasses.MISSING, *, lo: float | None = None, hi: float | None = None,
-       lo_open: bool = False, choices: tuple[str, ...] | None = None) -> Any:
-    meta = {"doc": doc, "lo": lo, "hi": hi, "lo_open": lo_open, "choices": choices}
-    return field(default=default, metadata=meta)
 
 
 @dataclass(frozen=True, kw_only=True)
@@ -126,97 +119,6 @@ class Config:
     source: str = field(default="<memory>", compare=False, metadata={"internal": True})
 
 
-class _Loader(yaml.SafeLoader):
-    """SafeLoader that also reads ``1e8`` (no dot) as a float, as YAML 1.2 does."""
-
-
-_Loader.add_implicit_resolver(
-    "tag:yaml.org,2002:float",
-    re.compile(r"^[-+]?(?:[0-9][0-9_]*)(?:\.[0-9_]*)?[eE][-+]?[0-9]+$"),
-    list("-+0123456789"),
-)
-
-
-def _allowed(meta: dict[str, Any], tp: Any) -> str:
-    if meta.get("choices"):
-        return "one of " + ", ".join(meta["choices"])
-    kind = {float: "a number", int: "an integer", bool: "true or false", str: "a string"}.get(tp, str(tp))
-    lo, hi = meta.get("lo"), meta.get("hi")
-    if lo is not None and hi is not None:
-        return f"{kind} in {'(' if meta.get('lo_open') else '['}{lo:g}, {hi:g}]"
-    if lo is not None:
-        return f"{kind} {'>' if meta.get('lo_open') else '>='} {lo:g}"
-    return kind
-
-
-def _check_scalar(value: Any, tp: Any, meta: dict[str, Any], key: str) -> Any:
-    raw = value
-
-    def bad() -> ConfigError:
-        return ConfigError(f"{key}: {raw!r} is not allowed (allowed: {_allowed(meta, tp)})")
-
-    if tp is bool:
-        if not isinstance(value, bool):
-            raise bad()
-        return value
-    if tp is str:
-        if not isinstance(value, str) or (meta.get("choices") and value not in meta["choices"]):
-            raise bad()
-        return value
-    if isinstance(value, bool) or not isinstance(value, (int, float)):
-        raise bad()
-    if tp is int and not isinstance(value, int):
-        raise bad()
-    if tp is float:
-        value = float(value)
-        if not math.isfinite(value):
-            raise bad()
-    lo, hi = meta.get("lo"), meta.get("hi")
-    if lo is not None and (value < lo or (meta.get("lo_open") and value == lo)):
-        raise bad()
-    if hi is not None and value > hi:
-        raise bad()
-    return value
-
-
-def _build(cls: type, data: Any, prefix: str) -> Any:
-    where = prefix or "the top level"
-    if not isinstance(data, dict):
-        raise ConfigError(f"{where}: expected a mapping of keys, got {type(data).__name__} {data!r}")
-    hints = typing.get_type_hints(cls)
-    fields = {f.name: f for f in dataclasses.fields(cls) if not f.metadata.get("internal")}
-    unknown = sorted(set(map(str, data)) - set(fields))
-    if unknown:
-        raise ConfigError(f"{prefix + '.' if prefix else ''}{unknown[0]}: unknown key (allowed here: {', '.join(fields)})")
-    kwargs = {}
-    for name, f in fields.items():
-        key = f"{prefix}.{name}" if prefix else name
-        if name not in data:
-            if f.default is dataclasses.MISSING:
-                raise ConfigError(f"{key}: missing (allowed: {_describe(hints[name], f.metadata)}: {f.metadata['doc']})")
-            continue
-        tp = hints[name]
-        value = data[name]
-        if dataclasses.is_dataclass(tp):
-            kwargs[name] = _build(tp, value, key)
-        elif typing.get_origin(tp) is tuple:
-            item = typing.get_args(tp)[0]
-            if not isinstance(value, list):
-                kind = {int: "integers", float: "numbers", str: "strings"}[item]
-                raise ConfigError(f"{key}: {value!r} is not allowed (allowed: a list of {kind})")
-            kwargs[name] = tuple(_check_scalar(v, item, {}, f"{key}[{i}]") for i, v in enumerate(value))
-        else:
-            kwargs[name] = _check_scalar(value, tp, f.metadata, key)
-    return cls(**kwargs)
-
-
-def _describe(tp: Any, meta: dict[str, Any]) -> str:
-    if dataclasses.is_dataclass(tp):
-        return "a mapping"
-    if typing.get_origin(tp) is tuple:
-        return "a list"
-    return _allowed(meta, tp)
-
 
 def _cross_check(cfg: Config) -> None:
     els = cfg.piezo.elements
@@ -272,28 +174,6 @@ def replace(cfg: Config, **changes: Any) -> Config:
     return config_from_dict(data, source=cfg.source)
 
 
-def to_dict(cfg: Any) -> dict[str, Any]:
-    """The configuration as plain YAML-ready data (lists for tuples), without internal fields."""
-    out = {}
-    for f in dataclasses.fields(cfg):
-        if f.metadata.get("internal"):
-            continue
-        v = getattr(cfg, f.name)
-        out[f.name] = to_dict(v) if dataclasses.is_dataclass(v) else (list(v) if isinstance(v, tuple) else v)
-    return out
-
-
 def schema_text(cls: type = Config, prefix: str = "") -> str:
-    """The documented schema, one line per key: ``key: allowed -- doc [default]``."""
-    lines = []
-    hints = typing.get_type_hints(cls)
-    for f in dataclasses.fields(cls):
-        if f.metadata.get("internal"):
-            continue
-        key = f"{prefix}{f.name}"
-        tp = hints[f.name]
-        default = "" if f.default is dataclasses.MISSING or dataclasses.is_dataclass(f.default) else f" [default {f.default!r}]"
-        lines.append(f"{key}: {_describe(tp, f.metadata)} -- {f.metadata['doc']}{default}")
-        if dataclasses.is_dataclass(tp):
-            lines.append(schema_text(tp, key + "."))
-    return "\n".join(lines)
+    """The documented schema of the configuration, one line per key: ``key: allowed -- doc [default]``."""
+    return _schema_text(cls, prefix)
