@@ -1,0 +1,92 @@
+"""Diagnostics: ``DiagnosticStatus`` messages, fault counters with rate-limited warnings, and
+O(1) latency histograms for the realtime loop."""
+from __future__ import annotations
+
+import math
+import time
+from typing import Any
+
+import numpy as np
+from diagnostic_msgs.msg import DiagnosticStatus, KeyValue
+
+
+def diagnostic_status(name: str, level: bytes, message: str, values: dict[str, Any]) -> DiagnosticStatus:
+    """One ``DiagnosticStatus`` with ``values`` as key/value strings (floats with 6 significant digits)."""
+    def fmt(v: Any) -> str:
+        if isinstance(v, float):
+            return f"{v:.6g}"
+        if isinstance(v, bool):
+            return "true" if v else "false"
+        return str(v)
+
+    return DiagnosticStatus(level=level, name=name, message=message, hardware_id="piezoarm_sim",
+                            values=[KeyValue(key=k, value=fmt(v)) for k, v in values.items()])
+
+
+class FaultCounter:
+    """Counts faults by kind and warns at most once per ``period_s`` (wall) per kind.
+
+    Each warning names the fault, gives a detail of the latest occurrence and the number of
+    occurrences since the previous warning of that kind.
+    """
+
+    def __init__(self, logger: Any, period_s: float = 1.0) -> None:
+        self._logger = logger
+        self._period = period_s
+        self.counts: dict[str, int] = {}
+        self._last_warn: dict[str, float] = {}
+        self._since: dict[str, int] = {}
+
+    def report(self, kind: str, detail: str) -> None:
+        self.counts[kind] = self.counts.get(kind, 0) + 1
+        self._since[kind] = self._since.get(kind, 0) + 1
+        now = time.monotonic()
+        if now - self._last_warn.get(kind, -math.inf) >= self._period:
+            n = self._since[kind]
+            self._logger.warning(f"{kind}: {detail}" + (f" ({n} since the last warning)" if n > 1 else ""))
+            self._last_warn[kind] = now
+            self._since[kind] = 0
+
+    def total(self, *kinds: str) -> int:
+        return sum(self.counts.get(k, 0) for k in kinds) if kinds else sum(self.counts.values())
+
+
+class Histogram:
+    """Fixed-bin histogram of durations (µs) with O(1) insertion, for the realtime loop.
+
+    Bins are ``resolution_us`` wide up to ``limit_us``; larger values go to an overflow bin and
+    count in :attr:`max_us`. Percentiles are the upper edge of the bin holding them.
+    """
+
+    def __init__(self, resolution_us: float = 5.0, limit_us: float = 20000.0) -> None:
+        self._res = resolution_us
+        self._bins = np.zeros(int(limit_us / resolution_us) + 1, dtype=np.int64)
+        self.count = 0
+        self.max_us = 0.0
+        self.min_us = math.inf
+
+    def add(self, us: float) -> None:
+        i = int(us / self._res) if us > 0 else 0
+        if i >= self._bins.size:
+            i = self._bins.size - 1
+        self._bins[i] += 1
+        self.count += 1
+        if us > self.max_us:
+            self.max_us = us
+        if us < self.min_us:
+            self.min_us = us
+
+    def percentile(self, q: float) -> float:
+        """The ``q``-th percentile (0-100) in µs (NaN when empty)."""
+        if not self.count:
+            return math.nan
+        need = math.ceil(q / 100.0 * self.count)
+        i = int(np.searchsorted(np.cumsum(self._bins), max(need, 1)))
+        return min((i + 1) * self._res, self.max_us) if i < self._bins.size - 1 else self.max_us
+
+    def fraction_at_most(self, us: float) -> float:
+        """Fraction of the values ``<= us`` (to the bin resolution)."""
+        if not self.count:
+            return math.nan
+        i = int(us / self._res)
+        return float(self._bins[:i].sum()) / self.count

@@ -1,0 +1,202 @@
+"""The nodes' per-step input path: raw subscriptions the node's spin loop takes from itself.
+
+Two implementations behind one interface (:class:`DirectSubscription`, :class:`DirectInputs`):
+
+- ``private`` (the default where checked): rcl subscriptions of the node made through rclpy's
+  private C extension (``rclpy.impl.implementation_singleton``: ``_rclpy.Subscription``,
+  ``_rclpy.WaitSet``) that are not in ``node.subscriptions``, so no executor sees them; the spin
+  loop blocks on them in its own rcl wait set and takes the CDR bytes itself, one wake-up for
+  whatever has arrived instead of one executor dispatch per message. That module is not
+  rclpy's public API and may change in any release: it is used only on the rclpy versions in
+  :data:`CHECKED_RCLPY` (``bench/bench_ros.py`` measures both paths).
+- ``public``: ordinary ``raw=True`` subscriptions of the node, delivered by the node's executor
+  (``spin_once``); everything else is the same. Used on any other rclpy version, when the
+  private module does not import, or when :data:`INPUT_PATH_ENV` is ``public``.
+
+Either way the subscription is the node's (it shows in the graph and in ``ros2 node info``
+under the node, its topic resolved with the node's namespace and remappings), and ``callback``
+gets each message's CDR bytes (``callback(data, info)`` with ``with_info``: rmw's
+``MessageInfo``, ``source_timestamp`` and ``received_timestamp`` in ns).
+"""
+from __future__ import annotations
+
+import importlib.metadata
+import os
+import time
+from collections.abc import Callable
+from typing import Any
+
+from rclpy.context import Context
+from rclpy.node import Node
+from rclpy.qos import QoSProfile
+
+from ..errors import ConfigError
+
+INPUT_PATH_ENV = "PIEZOARM_INPUT_PATH"
+"""``private`` or ``public`` (default: ``private`` on a checked rclpy, else ``public``)."""
+INPUT_PATHS = ("private", "public")
+CHECKED_RCLPY = ("7.1.",)
+"""rclpy versions (prefixes) whose private ``_rclpy.Subscription``/``_rclpy.WaitSet`` the private
+path was written and tested against (the Jazzy wheels, 7.1.x)."""
+
+try:
+    from rclpy.impl.implementation_singleton import rclpy_implementation as _rclpy
+except ImportError:  # pragma: no cover -- another rclpy layout
+    _rclpy = None
+
+RCLError: type[Exception] = _rclpy.RCLError if _rclpy is not None else RuntimeError
+"""What rcl calls raise (a publish refused by a full KEEP_ALL history, a bad command line)."""
+RCLPY_VERSION = importlib.metadata.version("rclpy")
+PRIVATE_AVAILABLE = (_rclpy is not None and hasattr(_rclpy, "Subscription") and hasattr(_rclpy, "WaitSet")
+                     and RCLPY_VERSION.startswith(CHECKED_RCLPY))
+
+
+def input_path() -> str:
+    """The input path new nodes use: :data:`INPUT_PATH_ENV` if set, else the private one where
+    it is available (:data:`PRIVATE_AVAILABLE`). ``private`` asked for where it is not available
+    is a :class:`ConfigError`."""
+    asked = os.environ.get(INPUT_PATH_ENV, "").strip().lower()
+    if not asked:
+        return "private" if PRIVATE_AVAILABLE else "public"
+    if asked not in INPUT_PATHS:
+        raise ConfigError(f"{INPUT_PATH_ENV}={asked!r} is not allowed (allowed: {', '.join(INPUT_PATHS)})")
+    if asked == "private" and not PRIVATE_AVAILABLE:
+        raise ConfigError(f"{INPUT_PATH_ENV}=private: not available with rclpy {RCLPY_VERSION} (checked on "
+                          f"{', '.join(v + 'x' for v in CHECKED_RCLPY)}; allowed here: public)")
+    return asked
+
+
+class DirectSubscription:
+    """A raw subscription of a node that its spin loop takes from itself (see the module docstring)."""
+
+    def __init__(self, node: Node, msg_type: type, topic: str, qos: QoSProfile,
+                 callback: Callable[..., None], *, with_info: bool = False, public: bool = False) -> None:
+        self.msg_type = msg_type
+        self.callback = callback
+        self.with_info = with_info
+        self.public = public
+        self.arrived = 0
+        """Messages handed to the callback so far (the public path counts what the executor delivered)."""
+        if public:
+            deliver = self._deliver_with_info if with_info else self._deliver
+            self.handle = node.create_subscription(msg_type, topic, deliver, qos, raw=True)
+            self.topic_name: str = self.handle.topic_name
+            self._node = node
+            return
+        from rclpy.type_support import check_is_valid_msg_type
+
+        check_is_valid_msg_type(msg_type)  # imports the type support
+        with node.handle:
+            self.handle = _rclpy.Subscription(node.handle, msg_type, topic, qos.get_c_qos_profile())
+        self.topic_name = self.handle.get_topic_name()
+
+    def _deliver(self, data: bytes) -> None:
+        self.arrived += 1
+        self.callback(data)
+
+    def _deliver_with_info(self, data: bytes, info: Any) -> None:
+        self.arrived += 1
+        self.callback(data, info)
+
+    def get_publisher_count(self) -> int:
+        """Publishers matched with this subscription."""
+        if self.public:
+            return self.handle.get_publisher_count()
+        with self.handle:
+            return self.handle.get_publisher_count()
+
+    def dispatch(self, limit: int = 1_000_000) -> int:
+        """Private path: take what has arrived (at most ``limit`` messages) and hand each to the
+        callback; how many."""
+        n = 0
+        while n < limit:
+            with self.handle:
+                got = self.handle.take_message(self.msg_type, True)
+            if got is None:
+                break
+            n += 1
+            self.arrived += 1
+            if self.with_info:
+                self.callback(got[0], got[1])
+            else:
+                self.callback(got[0])
+        return n
+
+    def destroy(self) -> None:
+        if self.public:
+            self._node.destroy_subscription(self.handle)
+        else:
+            self.handle.destroy_when_not_in_use()
+
+
+class DirectInputs:
+    """The :class:`DirectSubscription`-s of a node, and how its spin loop waits on them: an rcl
+    wait set (private path) or the node's executor (public path, :meth:`bind`)."""
+
+    def __init__(self, context: Context, path: str | None = None) -> None:
+        self._context = context
+        self.path = path or input_path()
+        self._subs: list[DirectSubscription] = []
+        self._wait_set: Any = None
+        self._executor: Any = None
+        self._carried = 0  # public path: delivered while waiting, reported by the next dispatch
+
+    def __bool__(self) -> bool:
+        return bool(self._subs)
+
+    def bind(self, executor: Any) -> None:
+        """The executor that delivers the public path's messages (the node's own)."""
+        self._executor = executor
+
+    def subscribe(self, node: Node, msg_type: type, topic: str, qos: QoSProfile, callback: Callable[..., None],
+                  *, with_info: bool = False) -> DirectSubscription:
+        sub = DirectSubscription(node, msg_type, topic, qos, callback, with_info=with_info,
+                                 public=self.path == "public")
+        self._subs.append(sub)
+        self._wait_set = None  # sized on the next wait
+        return sub
+
+    def _arrived(self) -> int:
+        return sum(sub.arrived for sub in self._subs)
+
+    def dispatch(self) -> int:
+        """Take and handle what has arrived on every input; how many messages that was."""
+        if self.path == "private":
+            return sum(sub.dispatch() for sub in self._subs)
+        carried, self._carried = self._carried, 0
+        if self._executor is None or not self._subs:
+            return carried
+        before = self._arrived()
+        while True:
+            seen = self._arrived()
+            self._executor.spin_once(timeout_sec=0.0)
+            if self._arrived() == seen:
+                return carried + seen - before
+
+    def wait(self, timeout_s: float) -> None:
+        """Block until a message is waiting on any input, or ``timeout_s`` passed (the public path
+        handles the first one while at it)."""
+        if not self._subs:
+            time.sleep(max(timeout_s, 0.0))
+            return
+        if self.path == "public":
+            if self._executor is None:
+                time.sleep(max(timeout_s, 0.0))
+            else:
+                before = self._arrived()
+                self._executor.spin_once(timeout_sec=max(timeout_s, 0.0))
+                self._carried += self._arrived() - before
+            return
+        if self._wait_set is None:
+            self._wait_set = _rclpy.WaitSet(len(self._subs), 0, 0, 0, 0, 0, self._context.handle)
+        ws = self._wait_set
+        ws.clear_entities()
+        for sub in self._subs:
+            ws.add_subscription(sub.handle)
+        ws.wait(max(int(timeout_s * 1e9), 0))
+
+    def destroy(self) -> None:
+        for sub in self._subs:
+            sub.destroy()
+        self._subs.clear()
+        self._wait_set = None

@@ -1,0 +1,256 @@
+"""The nodes' Node class, their spin loop and their ``main()``.
+
+:class:`PiezoNode` is a Node that can ask to stop with an exit code, has a deadline for the
+realtime tick, and publishes through a full KEEP_ALL history by waiting. :func:`run_node` is
+the ``main()`` of every node (the demo_nodes_py style), SIGINT and SIGTERM ending it cleanly.
+The loop (:func:`spin_until_deadline`) takes the per-step inputs itself
+(:mod:`piezoarm_ros.ros.inputs`) and runs ``rclpy.experimental.EventsExecutor`` with
+``spin_once`` every :data:`HOUSEKEEPING_S` for the rest (timers, parameter services): its
+``spin()`` in the 7.1.x wheels busy-loops, delivers nothing and ignores SIGTERM.
+"""
+from __future__ import annotations
+
+import math
+import re
+import sys
+import time
+from collections.abc import Callable
+from typing import Any
+
+import rclpy
+import rclpy.logging
+from rclpy.context import Context
+from rclpy.duration import Duration
+from rclpy.executors import ExternalShutdownException
+from rclpy.node import Node
+from rclpy.qos import QoSProfile
+from rclpy.signals import SignalHandlerOptions
+
+from ..errors import ConfigError, PiezoarmError
+from .inputs import DirectInputs, DirectSubscription, RCLError
+from .stop import StopRequest, stop_signals
+
+PUBLISH_GIVE_UP_S = 60.0
+"""How long a node retries a publish blocked by a reader that stopped acknowledging (s)."""
+HOUSEKEEPING_S = 0.005
+
+class PiezoNode(Node):
+    """A Node that can ask its ``main()`` to stop with an exit code (:meth:`finish`)."""
+
+    exit_code: int | None = None
+    stop_signal: int | None = None
+    """Set by :func:`run_node` when SIGINT or SIGTERM asks the node to stop."""
+    busy_wait_s: float = 0.0
+    """How long before a :meth:`deadline` the spin loop stops sleeping and polls (s)."""
+    listened_at: float = -math.inf
+    """When the spin loop last started handling what arrived (``time.monotonic()`` s): a node
+    behind its deadlines (catching up after a stall of its own) has not read what is waiting."""
+
+    housekeeping_s: float = HOUSEKEEPING_S
+    """How often the spin loop lets the executor run (timers, parameter services) while the node
+    waits on its direct inputs (s)."""
+
+    def __init__(self, node_name: str, **kwargs: Any) -> None:
+        super().__init__(node_name, **kwargs)
+        self._published: dict[Any, int] = {}  # messages sent by publish_waiting, per publisher
+        self.inputs = DirectInputs(self.context)
+        """The node's per-step inputs (:mod:`piezoarm_ros.ros.inputs`)."""
+        self.housekeeping_due = -math.inf
+
+    def create_direct_subscription(self, msg_type: type, topic: str, callback: Callable[..., None],
+                                   qos: QoSProfile, *, with_info: bool = False) -> DirectSubscription:
+        """A raw subscription of this node that its spin loop takes from itself
+        (:class:`~piezoarm_ros.ros.inputs.DirectSubscription`)."""
+        return self.inputs.subscribe(self, msg_type, topic, qos, callback, with_info=with_info)
+
+    def destroy_node(self) -> None:
+        """Destroy the direct subscriptions, then the node."""
+        self.inputs.destroy()
+        super().destroy_node()
+
+    def deadline(self) -> float | None:
+        """When :meth:`on_deadline` is due next (``time.perf_counter()`` s), or None."""
+        return None
+
+    def on_deadline(self) -> None:
+        """Called by the spin loop as soon as :meth:`deadline` has passed."""
+
+    def spin_pass(self, executor: Any) -> None:
+        """One pass of the node's spin loop (default: :func:`spin_until_deadline`)."""
+        spin_until_deadline(self, executor)
+
+    def finish(self, code: int, message: str | None = None) -> None:
+        """Stop spinning and exit with ``code``; ``message`` is logged (error if ``code`` != 0)."""
+        if self.exit_code is not None:
+            return
+        if message:
+            (self.get_logger().info if code == 0 else self.get_logger().error)(message)
+        self.exit_code = code
+
+    def published_counts(self) -> dict[str, int]:
+        """Messages published so far through :meth:`publish_waiting`, per topic (full name).
+
+        ``/diagnostics`` reports them (``published <topic>``), so that a bag's counts can be
+        checked against what was sent: the difference is what the recorder lost.
+        """
+        return {pub.topic_name: n for pub, n in self._published.items()}
+
+    def publish_waiting(self, pub: Any, msg: Any, give_up_s: float = PUBLISH_GIVE_UP_S) -> bool:
+        """Publish, waiting while a KEEP_ALL history is full.
+
+        A reliable reader that stops acknowledging (a recorder killed with SIGKILL, until its
+        participant's lease expires) fills a KEEP_ALL writer's history; rmw then fails the
+        publish after blocking briefly. This retries (warning once a second) until the message
+        goes out, the node is asked to stop or ``give_up_s`` passes; False then (the node
+        :meth:`finish`-es with exit code 1).
+        """
+        start = time.monotonic()
+        while True:
+            try:
+                pub.publish(msg)
+                self._published[pub] = self._published.get(pub, 0) + 1
+                return True
+            except RCLError as exc:
+                waited = time.monotonic() - start
+                if self.stop_signal is not None or waited > give_up_s:
+                    self.finish(1, f"{pub.topic_name}: cannot publish for {waited:.1f} s ({exc}); giving up")
+                    return False
+                self.get_logger().warning(f"{pub.topic_name}: publishing blocked ({exc}): a reliable subscriber "
+                                          f"stopped acknowledging (a killed recorder?); retrying",
+                                          throttle_duration_sec=1.0)
+
+    def on_stop_requested(self, executor: Any) -> None:
+        """Called once when SIGINT or SIGTERM asks the node to stop; the recorder drains here."""
+
+    def close(self) -> None:
+        """Called once before ``destroy_node()``: waits (at most :data:`ACK_TIMEOUT_S` per
+        publisher) until every reliable subscriber has acknowledged what was published, so a
+        lagging recorder still gets the end of the run. Nodes holding files extend this."""
+        from concurrent.futures import ThreadPoolExecutor
+
+        pubs = [pub for pub in self.publishers if pub.get_subscription_count() > 0]
+        if not pubs:
+            return
+        # acknowledgements come with the writers' periodic heartbeats: wait for all at once
+        with ThreadPoolExecutor(len(pubs)) as pool:
+            acked = list(pool.map(lambda pub: pub.wait_for_all_acked(Duration(seconds=ACK_TIMEOUT_S)), pubs))
+        for pub, ok in zip(pubs, acked):
+            if not ok:
+                self.get_logger().warning(f"{pub.topic_name}: not every subscriber acknowledged the last messages")
+
+
+SPIN_PERIOD_S = 0.1
+ACK_TIMEOUT_S = 5.0
+
+
+def make_executor(context: Context) -> Any:
+    """``rclpy.experimental.EventsExecutor`` for ``context`` (drive it with ``spin_once``)."""
+    from rclpy.experimental import EventsExecutor
+
+    return EventsExecutor(context=context)
+
+
+def spin_until_deadline(node: PiezoNode, executor: Any) -> None:
+    """One pass of the spin loop: handle what arrives, and call the node's deadline on time.
+
+    The node's per-step inputs are :class:`DirectSubscription`-s: the loop takes what has arrived
+    on them, and otherwise waits on them (:meth:`DirectInputs.wait`: its own rcl wait set on the
+    private path, no executor wake-up in between). Every ``node.housekeeping_s`` the executor
+    runs once without waiting (timers, parameter services, the callbacks of any other node it
+    holds). A node without direct inputs sleeps in the executor instead.
+
+    With a deadline (the realtime tick) the loop waits until ``busy_wait_s`` before it, then
+    polls the inputs and the clock actively, so the deadline is met without the wake-up latency
+    of a sleep.
+    """
+    node.inputs.bind(executor)
+    now = time.perf_counter()
+    if now >= node.housekeeping_due:
+        node.housekeeping_due = now + node.housekeeping_s
+        executor.spin_once(timeout_sec=0.0)
+        now = time.perf_counter()
+    if node.inputs.dispatch():
+        return
+    due = node.deadline()
+    limit = max(node.housekeeping_due - now, 0.0)
+    if due is not None:
+        remaining = due - now
+        if remaining <= node.busy_wait_s:
+            while time.perf_counter() < due:
+                node.inputs.dispatch()
+            node.on_deadline()
+            return
+        limit = min(limit, remaining - node.busy_wait_s)
+    node.listened_at = time.monotonic()
+    if node.inputs:
+        node.inputs.wait(limit)
+        node.inputs.dispatch()
+    else:
+        executor.spin_once(timeout_sec=min(limit, SPIN_PERIOD_S) if due is not None else SPIN_PERIOD_S)
+
+
+_RCL_LOCATION = re.compile(r",? at /\S+:\d+")
+
+
+def ros_arguments_error(exc: BaseException) -> ConfigError:
+    """rcl's refusal of the command line (``--ros-args``: a remap rule, ``-p``, ``--params-file``,
+    ``--log-level``) as one :class:`ConfigError` line, without rcl's source locations."""
+    text = " ".join(_RCL_LOCATION.sub("", str(exc)).split())
+    return ConfigError(f"bad ROS arguments: {text.removeprefix('failed to initialize rcl: ')}")
+
+
+def run_node(name: str, factory: Callable[[Context], PiezoNode], args: list[str] | None = None) -> int:
+    """The ``main()`` of a node: init, build, spin, stop on SIGINT/SIGTERM, clean up.
+
+    A :class:`~piezoarm_ros.errors.PiezoarmError` while building the node (a bad parameter or
+    configuration, a failed design) is logged as one FATAL line and gives its exit code (2 for
+    a bad configuration); the node's :meth:`PiezoNode.finish` code otherwise; 0 after a
+    requested stop.
+    """
+    context = Context()
+    # rcl logs its own error lines about a bad command line before raising: keep them quiet so
+    # that the user gets the one FATAL line below
+    rclpy.logging.set_logger_level("rcl", rclpy.logging.LoggingSeverity.FATAL)
+    try:
+        rclpy.init(args=args if args is not None else sys.argv, context=context,
+                   signal_handler_options=SignalHandlerOptions.NO)
+    except RCLError as exc:  # a malformed --ros-args, a missing or unreadable --params-file
+        rclpy.logging.get_logger(name).fatal(str(ros_arguments_error(exc)))
+        return ConfigError.exit_code
+    finally:
+        rclpy.logging.set_logger_level("rcl", rclpy.logging.LoggingSeverity.UNSET)
+    node: PiezoNode | None = None
+
+    def tell_node(signum: int) -> None:
+        if node is not None:
+            node.stop_signal = signum
+
+    stop = StopRequest(on_signal=tell_node)
+    code = 0
+    with stop_signals(stop):
+        try:
+            node = factory(context)
+            executor = make_executor(context)
+            executor.add_node(node)
+            node.inputs.bind(executor)
+            while node.exit_code is None and stop.signum is None and context.ok():
+                node.spin_pass(executor)
+            if stop.signum is not None and node.exit_code is None:
+                node.get_logger().info(f"stopping on {stop.signal_name}")
+                node.on_stop_requested(executor)
+            code = node.exit_code or 0
+        except PiezoarmError as exc:
+            rclpy.logging.get_logger(name).fatal(str(exc))
+            code = exc.exit_code
+        except (KeyboardInterrupt, ExternalShutdownException):
+            code = 0
+        finally:
+            if node is not None:
+                try:
+                    node.close()
+                except PiezoarmError as exc:
+                    rclpy.logging.get_logger(name).fatal(str(exc))
+                    code = code or exc.exit_code
+                node.destroy_node()
+            rclpy.try_shutdown(context=context)
+    return code
