@@ -34,7 +34,8 @@ setup(
             "plant = piezoarm_ros.nodes.plant:main",
             "controller = piezoarm_ros.nodes.controller:main",
             "recorder = piezoarm_ros.nodes.recorder:main",
-            "replay = piezoarm_ros.nodes.replay:main",
+            "player = piezoarm_ros.nodes.player:main",
+            "replay = piezoarm_ros.nodes.player:main",  # the player's former name
         ],
     },
 )

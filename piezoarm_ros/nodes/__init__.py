@@ -1,9 +1,28 @@
-"""The ROS 2 nodes of piezoarm_ros: ``plant``, ``controller`` and ``recorder``.
+"""The ROS 2 nodes of piezoarm_ros: ``plant``, ``controller``, ``recorder`` and ``player``.
 
-Each module has one Node subclass and a ``main(args=None)`` (the console script of the same
-name, in ``lib/piezoarm_ros``); shared helpers are in :mod:`piezoarm_ros.nodes.common`.
-Importing this package does not import rclpy.
+Each module has one Node and a ``main(args=None)`` (the console script of the same name, in
+``lib/piezoarm_ros``); the plumbing they share is :mod:`piezoarm_ros.ros`. Importing this
+package does not import rclpy.
 """
+from __future__ import annotations
+
+import os
 
 PLANT_RUNNING = "peers matched: running"
-"""What the plant logs when its run starts (step 0); the launcher watches its output for it."""
+"""What the plant logs when its run starts (step 0), for a human reading its log."""
+READY_FILE_ENV = "PIEZOARM_READY_FILE"
+"""A path in the plant's environment: the plant creates that file when its run starts (step 0).
+The launcher watches for it to tell a controller that died during the run from one that never
+let the run start."""
+
+
+def announce_ready() -> None:
+    """Create the :data:`READY_FILE_ENV` file, if the environment names one (atomically: the
+    launcher sees it whole or not at all)."""
+    path = os.environ.get(READY_FILE_ENV)
+    if not path:
+        return
+    tmp = f"{path}.{os.getpid()}.tmp"
+    with open(tmp, "w", encoding="utf-8") as fh:
+        fh.write(f"{os.getpid()}\n")
+    os.replace(tmp, path)

@@ -27,11 +27,12 @@ from rclpy.parameter import Parameter
 from std_msgs.msg import Float64MultiArray
 
 from ..core.lqr import damping_ratios, design_lqr
-from .common import (
-    DEFAULT_NAMESPACE, DIAGNOSTICS_QOS, DIAGNOSTICS_TOPIC, MODES, STATE_LABEL, STATE_TOPIC, VOLTAGE_TOPIC,
-    ArrayWire, FaultCounter, PiezoNode, aligned, aligned_empty, as_doubles, check_vector, declare_params,
-    diagnostic_status, float_array, load_model, param, run_node, set_step, stream_qos,
-)
+from ..protocol import DEFAULT_NAMESPACE, DIAGNOSTICS_TOPIC, MODES, STATE_LABEL, STATE_TOPIC, VOLTAGE_TOPIC
+from ..ros.diagnostics import FaultCounter, diagnostic_status
+from ..ros.params import declare_params, load_model, param
+from ..ros.qos import DIAGNOSTICS_QOS, stream_qos
+from ..ros.spin import PiezoNode, run_node
+from ..ros.wire import ArrayWire, aligned, aligned_empty, as_doubles, check_vector, float_array, set_step
 from ..errors import MessageError
 
 

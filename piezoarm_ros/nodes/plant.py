@@ -28,8 +28,8 @@ Topics (namespace ``/piezoarm`` by default; ``-r __ns:=/other`` moves them):
 ====================  =============================  =================================================
 
 The Float64MultiArray topics carry the step tag ``dim[1] = ("step=0000000042", 1, 1)``
-(:mod:`piezoarm_ros.nodes.common`). Messages go out and come in as CDR bytes of fixed layouts
-(``common.ArrayWire`` and friends), identical to what rclpy would serialize.
+(:mod:`piezoarm_ros.protocol`). Messages go out and come in as CDR bytes of fixed layouts
+(:mod:`piezoarm_ros.ros.wire`), identical to what rclpy would serialize.
 
 Commands: a wrong length, NaN or infinity, bytes that are no Float64MultiArray, a step tag the
 plant has not published (realtime: negative or ahead of the last published step; lockstep: any
@@ -84,13 +84,17 @@ from std_msgs.msg import Float64MultiArray
 
 from ..core.arm import JOINT_NAMES
 from ..errors import MessageError
-from . import PLANT_RUNNING
-from .common import (
-    APPLIED_TOPIC, CLOCK_TOPIC, DEFAULT_NAMESPACE, DIAGNOSTICS_QOS, DIAGNOSTICS_TOPIC, JOINT_TOPIC, MODES,
-    STATE_LABEL, STATE_TOPIC, TIP_LABEL, TIP_TOPIC, VOLTAGE_TOPIC, ArrayWire, ClockWire, FaultCounter, Histogram,
-    JointStateWire, PiezoNode, aligned, aligned_empty, check_vector, declare_params, diagnostic_status, load_model,
-    param, run_node, set_timer_slack, stamp, stream_qos,
+from . import PLANT_RUNNING, announce_ready
+from ..protocol import (
+    APPLIED_TOPIC, CLOCK_TOPIC, DEFAULT_NAMESPACE, DIAGNOSTICS_TOPIC, JOINT_TOPIC, MODES, STATE_LABEL,
+    STATE_TOPIC, TIP_LABEL, TIP_TOPIC, VOLTAGE_TOPIC,
 )
+from ..ros.diagnostics import FaultCounter, Histogram, diagnostic_status
+from ..ros.libc import set_timer_slack
+from ..ros.params import declare_params, load_model, param
+from ..ros.qos import DIAGNOSTICS_QOS, stream_qos
+from ..ros.spin import PiezoNode, run_node
+from ..ros.wire import ArrayWire, ClockWire, JointStateWire, aligned, aligned_empty, check_vector, stamp
 
 DEFAULT_TIMEOUT_S = {"lockstep": 5.0, "realtime": 0.05}
 ON_TIME_US = 500.0
@@ -162,7 +166,7 @@ class Plant(PiezoNode):
             Float64MultiArray, VOLTAGE_TOPIC, self._on_command,
             stream_qos(p.mode, depth=p.qos_depth, subscriber_newest=p.mode == "realtime"))
         self._voltage_topic = self._sub_cmd.topic_name
-        # messages go out and come in as CDR bytes of fixed layouts (common.ArrayWire)
+        # messages go out and come in as CDR bytes of fixed layouts (ros.wire.ArrayWire)
         self._wire_state = ArrayWire(STATE_LABEL, n)
         self._wire_tip = ArrayWire(TIP_LABEL, 6)
         self._wire_joint = JointStateWire(JOINT_NAMES, JOINT_FRAME)
@@ -236,6 +240,7 @@ class Plant(PiezoNode):
         self._run_started = time.perf_counter()
         self._last_cmd_at = time.monotonic()
         self.get_logger().info(PLANT_RUNNING)
+        announce_ready()
         if self.params.mode == "lockstep":
             self._publish_step()
         else:

@@ -1,27 +1,21 @@
 """``recorder``: every topic of a run, as serialized messages, into a rosbag2 MCAP bag.
 
-Topics: those named by the ``topics`` parameter (relative names resolve in the node's
-namespace), or, when it is empty, every topic under the node's namespace plus ``/clock`` and
-``/diagnostics``, found through the graph API and re-scanned every ``scan_period_s`` so that
-topics appearing later are recorded too. Each topic is subscribed with ``raw=True`` (the CDR
-bytes as they came from DDS: no decode, no re-encode) with the reliability and durability its
-publisher offers and KEEP_ALL history, and written with :class:`piezoarm_ros.bag.BagWriter`
-together with that offered QoS. As in rosbag2, a message's log time is when DDS received it and
-its publish time when it was sent (rmw's ``MessageInfo`` ``received_timestamp`` and
-``source_timestamp``, wall clock, ns).
+Topics: the ``topics`` parameter, or, when empty, every topic under the node's namespace plus
+``/clock`` and ``/diagnostics``, found through the graph and re-scanned every ``scan_period_s``.
+Each is subscribed raw (the CDR bytes as DDS delivered them) with a QoS compatible with its
+publishers (:func:`~piezoarm_ros.ros.qos.compatible_qos`, KEEP_ALL) and written with
+:class:`~piezoarm_ros.bag.BagWriter` with the offered QoS. As in rosbag2, a message's log time is
+when DDS received it, its publish time when it was sent (rmw's ``MessageInfo``, wall clock, ns).
 
-The subscriptions are the node's :class:`~piezoarm_ros.nodes.common.DirectSubscription`-s: the
-recorder takes what has arrived every ``batch_period_s`` (5 ms) in one batch, straight from the
-rcl subscriptions (no executor call, no wake-up per message; the readers' KEEP_ALL queues hold
-the batch), and writes the batch in receive-time order. On a small machine that leaves the CPU
-to the control loop. The launcher also runs it at a lower priority (nice). Every
-``trim_period_s`` it hands the heap's free pages back to the OS (a buffer per message is
-allocated and freed; glibc would otherwise keep them, +0.8 MB/min in a 10-min 1 kHz run).
+Why batches: the subscriptions are the node's direct inputs (:mod:`piezoarm_ros.ros.inputs`);
+the recorder takes what has arrived every ``batch_period_s`` in one batch and writes it in
+receive-time order, leaving the CPU to the control loop between batches (the readers' KEEP_ALL
+queues hold the batch). Every ``trim_period_s`` it hands freed heap pages back to the OS.
 
-On SIGINT or SIGTERM the recorder goes on taking messages until none came for ``drain_s`` (at
-most ``drain_limit_s``), so that nothing that reached it is lost, finishes the bag (MCAP summary, ``metadata.yaml``) and prints
-the message count of every topic. Data reach the operating system every ``flush_period_s``, so
-a recorder killed with SIGKILL leaves a bag that ``piezoarm_ros.bag.recover`` completes.
+On SIGINT or SIGTERM it drains (until nothing came for ``drain_s``, at most ``drain_limit_s``),
+finishes the bag and prints the count of every topic. Data reach the OS every
+``flush_period_s``, so a recorder killed with SIGKILL leaves a bag that
+``piezoarm bag recover`` completes.
 """
 from __future__ import annotations
 
@@ -33,14 +27,15 @@ from typing import Any
 
 from rclpy.context import Context
 from rclpy.parameter import Parameter
-from rclpy.qos import DurabilityPolicy, ReliabilityPolicy
 
 from ..bag import BagWriter
 from ..errors import BagError, ConfigError
-from .common import (
-    CLOCK_TOPIC, DEFAULT_NAMESPACE, DIAGNOSTICS_TOPIC, PiezoNode, declare_params, message_class,
-    offered_to_bag_qos, param, release_free_memory, run_node, subscriber_qos_for,
-)
+from ..protocol import CLOCK_TOPIC, DEFAULT_NAMESPACE, DIAGNOSTICS_TOPIC
+from ..ros.graph import message_class
+from ..ros.libc import release_free_memory
+from ..ros.params import declare_params, param
+from ..ros.qos import compatible_qos, offered_to_bag_qos, weakest_offer
+from ..ros.spin import PiezoNode, run_node
 
 GLOBAL_TOPICS = (CLOCK_TOPIC, DIAGNOSTICS_TOPIC)
 
@@ -63,15 +58,8 @@ class RecorderParams:
                                   "the CPU to the control loop; the readers' KEEP_ALL queues hold the batch",
                                   0.005, lo=0.0, hi=0.1)
     trim_period_s: float = param("return the heap's free pages to the OS every this much wall time (glibc "
-                                 "malloc_trim, 1-4 ms; s; 0 = never): without it a long run's resident set "
-                                 "grows by freed-but-kept pages, about 0.8 MB/min at 1 kHz", 5.0, lo=0.0)
-
-
-def _weakest(offers: list[Any]) -> Any:
-    """The offered profile a subscription must match so that it matches every publisher:
-    best effort if any publisher is, volatile if any is."""
-    return min(offers, key=lambda q: (q.reliability != ReliabilityPolicy.BEST_EFFORT,
-                                      q.durability != DurabilityPolicy.VOLATILE))
+                                 "malloc_trim; s; 0 = never): without it a long run's resident set grows by "
+                                 "freed-but-kept pages", 5.0, lo=0.0)
 
 
 class Recorder(PiezoNode):
@@ -115,7 +103,7 @@ class Recorder(PiezoNode):
                 self._skip(topic, f"it has several types ({', '.join(types)})")
                 continue
             msg_type = types[0]
-            offered = _weakest([i.qos_profile for i in infos])
+            offered = weakest_offer([i.qos_profile for i in infos])
             try:
                 cls = message_class(msg_type)
                 self._writer.add_topic(topic, msg_type, offered_to_bag_qos(offered))
@@ -123,7 +111,7 @@ class Recorder(PiezoNode):
                 self._skip(topic, str(exc))
                 continue
             self._subs[topic] = self.create_direct_subscription(
-                cls, topic, partial(self._on_message, topic), subscriber_qos_for(offered), with_info=True)
+                cls, topic, partial(self._on_message, topic), compatible_qos([offered]), with_info=True)
             self.get_logger().info(f"recording {topic} ({msg_type}, {offered.reliability.name.lower()}, "
                                    f"{offered.durability.name.lower()})")
 

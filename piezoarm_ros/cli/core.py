@@ -67,7 +67,7 @@ def cmd_modes(args: argparse.Namespace) -> int:
     for i in range(count):
         print(f"  mode {i + 1:3d}: {f[i]:14.6f} Hz")
     if args.plot:
-        from .plotting import plot_mode_shapes
+        from ..analysis.plots import plot_mode_shapes
 
         plot_mode_shapes(model, args.plot, args.plot_modes)
         print(f"\nmode shapes written to {args.plot}")

@@ -1,6 +1,6 @@
 """``piezoarm demo``: the main job. For each configuration (default: the printed testbed and its
 realistic-moduli variant) an uncontrolled and a controlled lockstep run of the ROS stack
-(plant, controller, recorder as three processes, :func:`~piezoarm_ros.launch.run_sim`), both
+(plant, controller, recorder as three processes, :func:`~piezoarm_ros.launch.sim.run_sim`), both
 recorded; then the summary table with the controlled/uncontrolled ratios and the voltages, the
 paper's Figures 4 and 5 from the bags, and a check that the recorded tip states are the core's
 own sampled closed loop.
@@ -23,7 +23,10 @@ from ..core.lqr import design_lqr
 from ..core.model import build_model
 from ..core.simulate import simulate_sampled
 from ..errors import ConfigError
-from .report import build_report, load_run, report_text
+from ..analysis.plots import plot_response
+from ..analysis.report import build_report, report_text
+from ..analysis.runs import load_run
+from ..launch.sim import run_sim
 
 MARKER = ".piezoarm-demo"
 DEFAULT_CONFIGS = ("config/testbed.yaml", "config/testbed_realistic.yaml")
@@ -49,9 +52,6 @@ def _fresh_dir(path: Path) -> None:
 
 def demo_one(config: str, out: Path, duration: float | None) -> dict:
     """Both runs of one configuration; returns the report (as ``piezoarm report --json``)."""
-    from ..launch import run_sim
-    from .plotting import plot_response
-
     cfg = load_config(config)
     model = build_model(cfg)
     design = design_lqr(model)

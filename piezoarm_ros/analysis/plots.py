@@ -4,10 +4,17 @@ from __future__ import annotations
 import numpy as np
 
 from ..core.model import Model
+from ..errors import ConfigError
 
 
 def _figure():
-    import matplotlib
+    """``matplotlib.pyplot`` on the Agg backend; :class:`ConfigError` naming the package when it
+    is not installed."""
+    try:
+        import matplotlib
+    except ImportError:
+        raise ConfigError("the figures need matplotlib, which is not installed "
+                          "(pip install -r requirements/base.txt, or apt install python3-matplotlib)") from None
 
     matplotlib.use("Agg")
     import matplotlib.pyplot as plt
@@ -121,8 +128,6 @@ def plot_response(runs, path: str, window: tuple[float, float] | None = None,
     try:
         fig.savefig(path, dpi=100)
     except (OSError, ValueError) as exc:
-        from ..errors import ConfigError
-
         raise ConfigError(f"{path}: cannot write the figure ({exc})") from None
     finally:
         plt.close(fig)

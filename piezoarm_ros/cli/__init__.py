@@ -11,17 +11,17 @@ import argparse
 import importlib
 import sys
 
-from .errors import PiezoarmError
+from ..errors import PiezoarmError
 
 # Modules that add subcommands, in the order `piezoarm --help` lists them.
 SUBCOMMAND_MODULES = (
-    "piezoarm_ros.tools.demo",
-    "piezoarm_ros.tools.core_commands",
-    "piezoarm_ros.tools.bag_commands",
-    "piezoarm_ros.launch",
-    "piezoarm_ros.tools.replay",
-    "piezoarm_ros.tools.topic",
-    "piezoarm_ros.tools.report",
+    "piezoarm_ros.cli.demo",
+    "piezoarm_ros.cli.core",
+    "piezoarm_ros.cli.bag",
+    "piezoarm_ros.cli.sim",
+    "piezoarm_ros.cli.replay",
+    "piezoarm_ros.cli.topic",
+    "piezoarm_ros.cli.report",
 )
 
 
@@ -50,6 +50,3 @@ def main(argv: list[str] | None = None) -> int:
     except BrokenPipeError:
         return 0
 
-
-if __name__ == "__main__":
-    sys.exit(main())

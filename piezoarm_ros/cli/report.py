@@ -1,0 +1,82 @@
+"""``piezoarm plot`` and ``piezoarm report``: the paper's Figures 4 and 5, and their numbers, from bags."""
+from __future__ import annotations
+
+import argparse
+import json
+import math
+import os
+from pathlib import Path
+
+from ..analysis.metrics import parse_window
+from ..analysis.report import build_report, choose_baseline, report_text
+from ..analysis.runs import find_config, load_runs
+from ..errors import ConfigError
+
+
+def _with_baseline(bags: list[str], baseline: str | None) -> tuple[list[str], int | None]:
+    """The bags to read (the baseline first if it is not among them) and the baseline's index."""
+    if baseline is None:
+        return list(bags), None
+    for i, b in enumerate(bags):
+        try:
+            if Path(b).resolve() == Path(baseline).resolve() or os.path.samefile(b, baseline):
+                return list(bags), i
+        except OSError:
+            continue
+    return [baseline, *bags], 0
+
+
+def cmd_report(args: argparse.Namespace) -> int:
+    bags, base_index = _with_baseline(args.bags, args.baseline)
+    windows = [parse_window(w) for w in args.window] or [(0.0, math.inf)]
+    if args.band is not None and not (math.isfinite(args.band) and args.band > 0):
+        raise ConfigError(f"--band {args.band!r} is not allowed (allowed: metres > 0)")
+    config = find_config(args.config)
+    runs = load_runs(bags, str(config), args.namespace)
+    baseline = choose_baseline(runs, runs[base_index] if base_index is not None else None)
+    if baseline is not None:  # the baseline's row first
+        runs = [baseline] + [r for r in runs if r is not baseline]
+    report = build_report(runs, windows, args.band, baseline, str(config))
+    if args.json:
+        print(json.dumps(report, indent=2))
+    else:
+        print(report_text(report, runs, windows))
+    return 0
+
+
+def cmd_plot(args: argparse.Namespace) -> int:
+    from ..analysis.plots import plot_response
+
+    bags, _ = _with_baseline(args.bags, args.baseline)
+    runs = load_runs(bags, args.config, args.namespace)
+    window = parse_window(args.window) if args.window else None
+    plot_response(runs, args.output, window=window, title=args.title)
+    print(f"figure written to {args.output} ({', '.join(r.legend for r in runs)})")
+    return 0
+
+
+def _common(p: argparse.ArgumentParser) -> None:
+    p.add_argument("bags", nargs="+", metavar="BAG", help="bag directories (or .mcap files) of recorded runs")
+    p.add_argument("--config", help="model YAML of the runs (default: config/testbed.yaml)")
+    p.add_argument("--namespace", help="the runs' namespace (default: found from the topics, e.g. /piezoarm)")
+    p.add_argument("--baseline", metavar="BAG",
+                   help="the uncontrolled run (default: the first bag whose voltages are all zero)")
+
+
+def register(sub: argparse._SubParsersAction) -> None:
+    """Add ``piezoarm plot`` and ``piezoarm report``."""
+    p = sub.add_parser("plot", help="the paper's Figures 4 and 5 (tip X and Y response, voltages) from bags")
+    _common(p)
+    p.add_argument("-o", "--output", required=True, metavar="FILE.png", help="figure file to write")
+    p.add_argument("--window", metavar="T0:T1", help="time range to draw (s; default: all)")
+    p.add_argument("--title", help="figure title")
+    p.set_defaults(func=cmd_plot)
+
+    p = sub.add_parser("report", help="peak/RMS, settling, decay and voltages of recorded runs, with ratios")
+    _common(p)
+    p.add_argument("--window", action="append", default=[], metavar="T0:T1",
+                   help="time window in s (repeatable; default: the whole run), e.g. 0:5 or 10:")
+    p.add_argument("--band", type=float, metavar="METERS",
+                   help="settling band (default: 2%% of the baseline's largest peak displacement)")
+    p.add_argument("--json", action="store_true", help="print the numbers as JSON")
+    p.set_defaults(func=cmd_report)

@@ -1,0 +1,52 @@
+"""``piezoarm sim``: plant, controller and recorder as three ROS 2 processes, one recorded run
+(:func:`~piezoarm_ros.launch.sim.run_sim`)."""
+from __future__ import annotations
+
+import argparse
+import sys
+from typing import Any
+
+import yaml
+
+from ..errors import ConfigError
+from ..launch.sim import run_sim
+
+
+def register(sub: argparse._SubParsersAction) -> None:
+    """Add ``piezoarm sim``."""
+    p = sub.add_parser("sim", help="run plant, controller and recorder as ROS 2 processes; record a bag",
+                       description=__doc__.split("\n\n")[0])
+    p.add_argument("--config", required=True, help="model YAML (e.g. config/testbed.yaml)")
+    p.add_argument("--duration", type=float, help="simulated time in s (default: the configuration's)")
+    p.add_argument("--mode", choices=("lockstep", "realtime"), default="lockstep",
+                   help="lockstep: as fast as the loop goes, identical bags; realtime: 1/dt wall-clock ticks")
+    p.add_argument("--control", choices=("on", "off"), default="on", help="off: zero volts (the baseline)")
+    p.add_argument("--out", required=True, help="bag directory to create, e.g. runs/controlled")
+    p.add_argument("--domain-id", type=int, help="ROS domain id (default: a free one)")
+    p.add_argument("--baseline", help="bag of an earlier run (e.g. --control off): print the ratios to it")
+    p.add_argument("--param", action="append", default=[], metavar="NODE.NAME=VALUE",
+                   help="extra node parameter, e.g. plant.clock_every=10 (repeatable)")
+    p.add_argument("--quiet", action="store_true", help="do not forward the nodes' output")
+    p.set_defaults(func=cmd_sim)
+
+def _parse_params(items: list[str]) -> dict[str, dict[str, Any]]:
+
+    out: dict[str, dict[str, Any]] = {}
+    for item in items:
+        key, sep, value = item.partition("=")
+        node, dot, name = key.partition(".")
+        if not sep or not dot or not name:
+            raise ConfigError(f"--param: {item!r} is not allowed (allowed: NODE.NAME=VALUE)")
+        out.setdefault(node, {})[name] = yaml.safe_load(value)
+    return out
+
+def cmd_sim(args: argparse.Namespace) -> int:
+    result = run_sim(
+        args.config, args.out, duration_s=args.duration, mode=args.mode, control=args.control == "on",
+        domain_id=args.domain_id, baseline=args.baseline, params=_parse_params(args.param),
+        log=None if args.quiet else sys.stderr,
+    )
+    counts = ", ".join(f"{t} {n}" for t, n in sorted(result.counts.items()))
+    print(f"bag: {result.out} (domain {result.domain_id}, {result.wall_s:.1f} s wall): {counts}")
+    print(result.table)
+    return 0

@@ -1,0 +1,1 @@
+"""Launching a run: the ROS domain lease, the DDS profile, process supervision and ``sim``."""
