@@ -2,11 +2,11 @@
 
 Run: ``python bench/bench_longrun.py [--minutes 10] [--sample-s 5] [--write bench/RESULTS_longrun.md]``.
 
-One ``piezoarm sim --mode realtime`` run (:func:`piezoarm_ros.launch.run_sim`, in this process,
+One ``piezoarm sim --mode realtime`` run (:func:`piezoarm_ros.launch.sim.run_sim`, in this process,
 on a domain of its own) of ``--minutes`` of simulated (= wall) time, recorded, and meanwhile:
 
 - **Memory**: every ``--sample-s`` the resident set (``VmRSS`` of ``/proc/PID/status``) of the
-  plant, the controller and the recorder (found with :func:`~piezoarm_ros.launch.launched_nodes`)
+  plant, the controller and the recorder (found with :func:`~piezoarm_ros.launch.process.launched_nodes`)
   and their CPU time. Reported per process: RSS at the end of the first minute (from the launch),
   at the end and at most, the growth after the first minute (end - 1 min, max - 1 min; target
   < 5 MB) and the slope of a least-squares line through the samples after the first minute.
@@ -36,7 +36,8 @@ sys.path.insert(0, str(BENCH))
 
 from bench_ros import CONFIG, last_status, machine, sleep_loop_jitter  # noqa: E402
 
-from piezoarm_ros.launch import launched_nodes, run_sim  # noqa: E402
+from piezoarm_ros.launch.process import launched_nodes  # noqa: E402
+from piezoarm_ros.launch.sim import run_sim  # noqa: E402
 
 NODES = ("plant", "controller", "recorder")
 FIRST_MINUTE_S = 60.0

@@ -36,7 +36,10 @@ from typing import Any
 REPO = Path(__file__).resolve().parents[1]
 sys.path.insert(0, str(REPO))
 
-from piezoarm_ros.launch import DomainLease, NodeProcess, node_command, ros_env, run_sim  # noqa: E402
+from piezoarm_ros.launch.dds import ros_env  # noqa: E402
+from piezoarm_ros.launch.lease import DomainLease  # noqa: E402
+from piezoarm_ros.launch.process import NodeProcess, node_command  # noqa: E402
+from piezoarm_ros.launch.sim import run_sim  # noqa: E402
 
 CONFIG = REPO / "config" / "testbed.yaml"
 NOTES = (
@@ -44,7 +47,7 @@ NOTES = (
     "",
     "- The machine is a 2-vCPU VM: the ping-pong's own rate moves by tens of percent from one repetition to the "
     "next, hence the ratio within each repetition. The ping-pong uses the nodes' own input path (direct rcl "
-    "subscriptions and wait set, see `piezoarm_ros.nodes.common.spin_until_deadline`); through "
+    "subscriptions and wait set, see `piezoarm_ros.ros.spin.spin_until_deadline`); through "
     "`EventsExecutor.spin_once` the same exchange ran at 2.3-3.3 kHz, which is what the stack's ratio of 0.77 in "
     "the previous results was measured against. What separates the stack from it is CPU: per step the plant "
     "also steps the model and publishes three more topics (stack without a recorder: 0.7-0.8 of the "
@@ -72,7 +75,10 @@ def _role_pingpong(role: str, steps: int) -> int:
     from rclpy.context import Context
     from std_msgs.msg import Float64MultiArray
 
-    from piezoarm_ros.nodes.common import STATE_LABEL, ArrayWire, PiezoNode, make_executor, stream_qos
+    from piezoarm_ros.protocol import STATE_LABEL
+    from piezoarm_ros.ros.qos import stream_qos
+    from piezoarm_ros.ros.spin import PiezoNode, make_executor
+    from piezoarm_ros.ros.wire import ArrayWire
 
     import numpy as np
 
@@ -132,7 +138,9 @@ def _role_flood(rate: float, seconds: float, topics: int) -> int:
     from rclpy.node import Node
     from std_msgs.msg import Float64MultiArray
 
-    from piezoarm_ros.nodes.common import as_doubles, float_array, make_executor, set_step, stream_qos
+    from piezoarm_ros.ros.qos import stream_qos
+    from piezoarm_ros.ros.spin import make_executor
+    from piezoarm_ros.ros.wire import as_doubles, float_array, set_step
 
     import numpy as np
 
@@ -209,7 +217,7 @@ def lockstep_rate(steps: int, work: Path, tag: str, params: dict[str, dict[str, 
 
 def lockstep_rate_unrecorded(steps: int) -> float:
     """Steps/s of plant and controller in lockstep without a recorder (the plant's final line)."""
-    from piezoarm_ros.launch import nodes_params_file
+    from piezoarm_ros.launch.process import nodes_params_file
 
     with DomainLease() as lease:
         env = ros_env(lease.domain_id)
@@ -272,7 +280,7 @@ def sleep_loop_jitter(seconds: float, dt: float = 1e-3) -> dict[str, float]:
     import numpy as np
 
     sys.path.insert(0, str(REPO))
-    from piezoarm_ros.nodes.common import set_timer_slack
+    from piezoarm_ros.ros.libc import set_timer_slack
 
     set_timer_slack(1e-6)
     n = int(seconds / dt)

@@ -1,7 +1,7 @@
 """Shared fixtures: paths, a ROS domain of its own per test, the run environment, rclpy contexts,
 and helpers to start nodes and the ``piezoarm`` command (to completion, or in the background).
 
-Every ROS test gets its own ``ROS_DOMAIN_ID`` from :class:`piezoarm_ros.launch.DomainLease` (the
+Every ROS test gets its own ``ROS_DOMAIN_ID`` from :class:`piezoarm_ros.launch.lease.DomainLease` (the
 lock files that ``piezoarm sim`` uses too, so concurrent tests and runs never share a domain)
 with ``ROS_AUTOMATIC_DISCOVERY_RANGE=LOCALHOST``. Nothing here imports rclpy at import time:
 the core tests do not need it.
@@ -27,7 +27,7 @@ NODES_YAML = REPO / "config" / "nodes.yaml"
 @pytest.fixture
 def ros_domain(monkeypatch: pytest.MonkeyPatch) -> Iterator[int]:
     """A ROS domain id claimed for this test; this process's environment points at it."""
-    from piezoarm_ros.launch import DomainLease
+    from piezoarm_ros.launch.lease import DomainLease
 
     with DomainLease() as lease:
         monkeypatch.setenv("ROS_DOMAIN_ID", str(lease.domain_id))
@@ -39,7 +39,7 @@ def ros_domain(monkeypatch: pytest.MonkeyPatch) -> Iterator[int]:
 @pytest.fixture
 def ros_env(ros_domain: int) -> dict[str, str]:
     """The environment for child processes of this test (its domain, localhost discovery)."""
-    from piezoarm_ros.launch import ros_env as make_env
+    from piezoarm_ros.launch.dds import ros_env as make_env
 
     return make_env(ros_domain)
 
@@ -60,7 +60,7 @@ def ros_context(ros_domain: int) -> Iterator[Any]:
 
 def node_args(node: str, **params: Any) -> list[str]:
     """``python -m piezoarm_ros.nodes.<node> --ros-args --params-file config/nodes.yaml -p ...``."""
-    from piezoarm_ros.launch import node_command
+    from piezoarm_ros.launch.process import node_command
 
     return node_command(node, params, params_file=NODES_YAML)
 
@@ -68,9 +68,9 @@ def node_args(node: str, **params: Any) -> list[str]:
 @pytest.fixture
 def start_node(ros_env: dict[str, str]) -> Iterator[Any]:
     """``start_node(name, **params)`` starts one node as a process on the test's domain (a
-    :class:`piezoarm_ros.launch.NodeProcess`, output kept in ``.tail``); every node still
+    :class:`piezoarm_ros.launch.process.NodeProcess`, output kept in ``.tail``); every node still
     running at teardown is stopped."""
-    from piezoarm_ros.launch import NodeProcess
+    from piezoarm_ros.launch.process import NodeProcess
 
     started: list[NodeProcess] = []
 
@@ -97,7 +97,7 @@ def piezoarm_cli(ros_env: dict[str, str]) -> Any:
 
 
 def wait_for_line(proc: Any, pattern: str, timeout: float = 60.0) -> None:
-    """Wait until a :class:`~piezoarm_ros.launch.NodeProcess` has printed a line containing
+    """Wait until a :class:`~piezoarm_ros.launch.process.NodeProcess` has printed a line containing
     ``pattern`` (AssertionError if it exits or ``timeout`` s pass first)."""
     deadline = time.monotonic() + timeout
     while time.monotonic() < deadline:

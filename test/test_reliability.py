@@ -45,11 +45,12 @@ from rclpy.parameter import Parameter  # noqa: E402
 from rclpy.serialization import deserialize_message, serialize_message  # noqa: E402
 from std_msgs.msg import Float64MultiArray, MultiArrayDimension  # noqa: E402
 
-from piezoarm_ros.launch import NodeProcess, launched_nodes, node_command  # noqa: E402
+from piezoarm_ros.launch.process import NodeProcess, launched_nodes, node_command  # noqa: E402
 from piezoarm_ros.nodes import PLANT_RUNNING  # noqa: E402
-from piezoarm_ros.nodes.common import (  # noqa: E402
-    DIAGNOSTICS_QOS, STATE_LABEL, ArrayWire, aligned, aligned_empty, make_executor, step_of, stream_qos,
-)
+from piezoarm_ros.protocol import STATE_LABEL, step_of  # noqa: E402
+from piezoarm_ros.ros.qos import DIAGNOSTICS_QOS, stream_qos  # noqa: E402
+from piezoarm_ros.ros.spin import make_executor  # noqa: E402
+from piezoarm_ros.ros.wire import ArrayWire, aligned, aligned_empty  # noqa: E402
 from piezoarm_ros.nodes.plant import Plant  # noqa: E402
 
 NS = "/piezoarm"
@@ -473,7 +474,7 @@ def test_lockstep_plant_waits_for_a_killed_recorder_only_the_short_lease(start_n
     every step. (Loose bound: the plant warns once a second while blocked; 20 s would be ~18.)"""
     import io
 
-    from piezoarm_ros.launch import PARTICIPANT_LEASE_S, PROFILE_ENV, fastdds_profile
+    from piezoarm_ros.launch.dds import PARTICIPANT_LEASE_S, PROFILE_ENV, fastdds_profile
 
     if any(os.environ.get(name) for name in PROFILE_ENV):
         pytest.skip("the environment names a Fast DDS profile of its own: the launcher leaves the lease alone")
@@ -621,7 +622,7 @@ def test_configuration_errors_one_line_no_traceback(what: str, kind: str, code: 
             params["config"] = str(_config_file(kind, tmp_path))
             needle = "LQR design impossible" if kind == "design" else params["config"]
         if what == "replay_node":
-            cmd = [sys.executable, "-m", "piezoarm_ros.nodes.replay", str(_tiny_bag(tmp_path))]
+            cmd = [sys.executable, "-m", "piezoarm_ros.nodes.player", str(_tiny_bag(tmp_path))]
             cmd += ["--qos-profile-overrides-path", needle] if kind == "qos_missing" else []
             cmd += ["--ros-args", "--params-file", str(params_file)]
         else:

@@ -24,7 +24,6 @@ from conftest import REPO, TESTBED
 
 from piezoarm_ros import cli
 from piezoarm_ros.bag import BagReader, BagWriter, QosProfile
-from piezoarm_ros.tools import replay as rp
 
 rclpy = pytest.importorskip("rclpy")
 
@@ -33,6 +32,10 @@ from rclpy.node import Node  # noqa: E402
 from rclpy.qos import DurabilityPolicy, HistoryPolicy, QoSProfile, ReliabilityPolicy  # noqa: E402
 from rclpy.serialization import serialize_message  # noqa: E402
 from std_msgs.msg import Float64MultiArray, MultiArrayDimension  # noqa: E402
+
+from piezoarm_ros.nodes.player import replay  # noqa: E402
+from piezoarm_ros.ros.playback import ReplayOptions  # noqa: E402
+from piezoarm_ros.ros.qos import qos_from_offered  # noqa: E402
 
 NS = "/piezoarm"
 TIP, VOLTS = f"{NS}/tip_state", f"{NS}/piezo_voltages"
@@ -134,7 +137,7 @@ def is_subsequence(part: list[bytes], whole: list[bytes]) -> bool:
 @pytest.fixture(scope="module")
 def recorded(tmp_path_factory: pytest.TempPathFactory) -> Path:
     """A controlled lockstep run of 1 s, recorded by the stack (``piezoarm sim``)."""
-    from piezoarm_ros.launch import run_sim
+    from piezoarm_ros.launch.sim import run_sim
 
     out = tmp_path_factory.mktemp("recorded") / "controlled"
     run_sim(TESTBED, out, duration_s=DURATION, control=True, log=None, timeout_s=120)
@@ -149,29 +152,29 @@ def synthetic(tmp_path_factory: pytest.TempPathFactory) -> Path:
 # --------------------------------------------------------------------------- QoS and options (no ROS graph)
 
 def test_qos_of_one_recorded_profile() -> None:
-    qos = rp.qos_from_offered(QosProfile(history="keep_all", depth=0, reliability="best_effort",
+    qos = qos_from_offered(QosProfile(history="keep_all", depth=0, reliability="best_effort",
                                          durability="transient_local").to_rosbag2_yaml())
     assert qos.history == HistoryPolicy.KEEP_ALL
     assert qos.reliability == ReliabilityPolicy.BEST_EFFORT
     assert qos.durability == DurabilityPolicy.TRANSIENT_LOCAL
-    qos = rp.qos_from_offered(QosProfile(depth=7).to_rosbag2_yaml())
+    qos = qos_from_offered(QosProfile(depth=7).to_rosbag2_yaml())
     assert (qos.history, qos.depth, qos.reliability) == (HistoryPolicy.KEEP_LAST, 7, ReliabilityPolicy.RELIABLE)
 
 
 def test_qos_of_no_or_mixed_profiles_is_rosbag2s() -> None:
-    default = rp.qos_from_offered("")
+    default = qos_from_offered("")
     assert (default.history, default.depth, default.reliability, default.durability) == (
         HistoryPolicy.KEEP_LAST, 10, ReliabilityPolicy.RELIABLE, DurabilityPolicy.VOLATILE)
     a = QosProfile(reliability="reliable", durability="transient_local").to_rosbag2_dict()
     b = QosProfile(depth=3, reliability="best_effort", durability="transient_local").to_rosbag2_dict()
     import yaml
 
-    mixed = rp.qos_from_offered(yaml.safe_dump([a, b]))
+    mixed = qos_from_offered(yaml.safe_dump([a, b]))
     assert mixed.reliability == ReliabilityPolicy.BEST_EFFORT  # one best-effort offer: best effort
     assert mixed.durability == DurabilityPolicy.TRANSIENT_LOCAL  # all transient local
     assert (mixed.history, mixed.depth) == (HistoryPolicy.KEEP_LAST, 10)
     # metadata before version 9 spelled the policies as rmw enum values
-    old = rp.qos_from_offered("- history: 1\n  depth: 5\n  reliability: 2\n  durability: 2\n")
+    old = qos_from_offered("- history: 1\n  depth: 5\n  reliability: 2\n  durability: 2\n")
     assert (old.depth, old.reliability, old.durability) == (5, ReliabilityPolicy.BEST_EFFORT,
                                                              DurabilityPolicy.VOLATILE)
 
@@ -288,11 +291,11 @@ def test_remap_and_start_offset(synthetic: Path, ros_domain: int, ros_context: A
     """In process: ``--remap`` moves a topic, ``--start-offset`` skips the start, QoS overrides apply."""
     expected = payloads(synthetic, [TIP])[TIP]
     listener = Listener(ros_context, {"/moved/tip": Float64MultiArray, TIP: Float64MultiArray})
-    options = rp.ReplayOptions(topics=(TIP,), remaps=(f"{TIP}:=/moved/tip",), start_offset_s=1.0,
+    options = ReplayOptions(topics=(TIP,), remaps=(f"{TIP}:=/moved/tip",), start_offset_s=1.0,
                                wait_for_subscribers=True, rate=4.0,
                                qos_overrides={TIP: {"history": "keep_all", "reliability": "reliable"}})
     results: list[Any] = []
-    thread = threading.Thread(target=lambda: results.append(rp.replay(synthetic, options, err=None)))
+    thread = threading.Thread(target=lambda: results.append(replay(synthetic, options, err=None)))
     thread.start()
     try:
         assert listener.spin_until(lambda: not thread.is_alive(), 60)

@@ -27,8 +27,8 @@ from piezoarm_ros.core.simulate import simulate_sampled
 
 rclpy = pytest.importorskip("rclpy")
 
-from piezoarm_ros.launch import SimResult, run_sim  # noqa: E402
-from piezoarm_ros.nodes.common import aligned, aligned_empty  # noqa: E402
+from piezoarm_ros.launch.sim import SimResult, run_sim  # noqa: E402
+from piezoarm_ros.ros.wire import aligned, aligned_empty  # noqa: E402
 
 NS = "/piezoarm"
 DATA = {f"{NS}/state": "X", f"{NS}/tip_state": "tip", f"{NS}/piezo_voltages": "U"}
@@ -321,7 +321,9 @@ def test_plant_alone_publishes_its_topics(start_node: Any, ros_context: Any) -> 
 def test_controller_alone_answers_a_state(start_node: Any, ros_context: Any, model: Any, design: Any) -> None:
     from std_msgs.msg import Float64MultiArray
 
-    from piezoarm_ros.nodes.common import STATE_LABEL, as_doubles, float_array, set_step, step_of, stream_qos
+    from piezoarm_ros.protocol import STATE_LABEL, step_of
+    from piezoarm_ros.ros.qos import stream_qos
+    from piezoarm_ros.ros.wire import as_doubles, float_array, set_step
 
     start_node("controller", config=str(TESTBED))
     probe = _graph_node(ros_context)
@@ -382,7 +384,9 @@ def test_plant_rejects_bad_commands_and_keeps_stepping(ros_context: Any) -> None
     from rclpy.parameter import Parameter
     from std_msgs.msg import Float64MultiArray
 
-    from piezoarm_ros.nodes.common import float_array, set_step, step_of, stream_qos
+    from piezoarm_ros.protocol import step_of
+    from piezoarm_ros.ros.qos import stream_qos
+    from piezoarm_ros.ros.wire import float_array, set_step
     from piezoarm_ros.nodes.plant import Plant
 
     plant = Plant(context=ros_context, parameter_overrides=[
@@ -404,7 +408,7 @@ def test_plant_rejects_bad_commands_and_keeps_stepping(ros_context: Any) -> None
         pub.publish(command([5000.0, -5000.0, 0.0, 1.0, 2.0], k))
 
     fake.create_subscription(Float64MultiArray, f"{NS}/state", answer, stream_qos("lockstep"))
-    from piezoarm_ros.nodes.common import make_executor
+    from piezoarm_ros.ros.spin import make_executor
 
     ex = make_executor(ros_context)
     ex.add_node(plant)
@@ -427,7 +431,8 @@ def test_lockstep_plant_gives_up_on_a_silent_controller(ros_context: Any) -> Non
     from rclpy.parameter import Parameter
     from std_msgs.msg import Float64MultiArray
 
-    from piezoarm_ros.nodes.common import make_executor, stream_qos
+    from piezoarm_ros.ros.qos import stream_qos
+    from piezoarm_ros.ros.spin import make_executor
     from piezoarm_ros.nodes.plant import Plant
 
     plant = Plant(context=ros_context, parameter_overrides=[
@@ -462,7 +467,8 @@ def test_control_enabled_changes_at_run_time(ros_context: Any, model: Any) -> No
     from rclpy.serialization import deserialize_message, serialize_message
     from std_msgs.msg import Float64MultiArray
 
-    from piezoarm_ros.nodes.common import STATE_LABEL, as_doubles, float_array, set_step
+    from piezoarm_ros.protocol import STATE_LABEL
+    from piezoarm_ros.ros.wire import as_doubles, float_array, set_step
 
     state = float_array(STATE_LABEL, model.n_states)
     state.data = as_doubles(model.arm.initial_state())

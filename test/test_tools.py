@@ -26,9 +26,9 @@ from piezoarm_ros import cli
 from piezoarm_ros.core.config import load_config
 from piezoarm_ros.core.lqr import design_lqr
 from piezoarm_ros.core.model import build_model
+from piezoarm_ros.analysis import metrics as rep
+from piezoarm_ros.analysis import runs as recorded
 from piezoarm_ros.core.simulate import simulate_sampled
-from piezoarm_ros.tools import report as rep
-from piezoarm_ros.tools import topic as tp
 
 rclpy = pytest.importorskip("rclpy")
 
@@ -36,6 +36,8 @@ from rosbags.highlevel import AnyReader  # noqa: E402
 from test_replay import float_array  # noqa: E402
 
 from piezoarm_ros.bag import BagWriter, QosProfile  # noqa: E402
+from piezoarm_ros.ros.echo import topic_hz  # noqa: E402
+from piezoarm_ros.ros.graph import topic_info, topic_list  # noqa: E402
 
 NS = "/piezoarm"
 TIP, VOLTS, STATE = f"{NS}/tip_state", f"{NS}/piezo_voltages", f"{NS}/state"
@@ -111,7 +113,7 @@ def core_bags(tmp_path_factory: pytest.TempPathFactory) -> dict[str, Path]:
 
 
 def test_rest_position_is_the_undeformed_tip(core_bags: dict[str, Path]) -> None:
-    run = rep.load_run(core_bags["controlled"], load_config(TESTBED))
+    run = recorded.load_run(core_bags["controlled"], load_config(TESTBED))
     assert np.allclose(run.tip_rest[:2], rest_position(TESTBED), rtol=0, atol=1e-12)
     assert not np.allclose(run.tip[0, :2], run.tip_rest[:2])  # the first sample is the deformed start
 
@@ -120,7 +122,7 @@ def test_plot_draws_the_bags_data(core_bags: dict[str, Path], tmp_path: Path,
                                   capsys: pytest.CaptureFixture[str]) -> None:
     from PIL import Image
 
-    from piezoarm_ros.tools.plotting import plot_response
+    from piezoarm_ros.analysis.plots import plot_response
 
     png = tmp_path / "figure.png"
     code, out, err = run_cli(["plot", str(core_bags["controlled"]), str(core_bags["uncontrolled"]),
@@ -130,7 +132,7 @@ def test_plot_draws_the_bags_data(core_bags: dict[str, Path], tmp_path: Path,
     with Image.open(png) as image:
         assert image.format == "PNG" and image.size[0] >= 800 and image.size[1] >= 600
 
-    runs = rep.load_runs([str(core_bags["controlled"]), str(core_bags["uncontrolled"])], str(TESTBED))
+    runs = recorded.load_runs([str(core_bags["controlled"]), str(core_bags["uncontrolled"])], str(TESTBED))
     drawn = plot_response(runs, str(tmp_path / "again.png"))
     rest = rest_position(TESTBED)
     dt = load_config(TESTBED).simulation.dt_s
@@ -269,7 +271,9 @@ class Stack:
 @pytest.fixture(scope="module")
 def stack(tmp_path_factory: pytest.TempPathFactory) -> Any:
     """Recorder, controller and plant in realtime mode, running until :meth:`Stack.finish`."""
-    from piezoarm_ros.launch import DomainLease, NodeProcess, node_command, ros_env
+    from piezoarm_ros.launch.dds import ros_env
+    from piezoarm_ros.launch.lease import DomainLease
+    from piezoarm_ros.launch.process import NodeProcess, node_command
 
     bag = tmp_path_factory.mktemp("realtime") / "run"
     params = {"recorder": {"output": str(bag)},
@@ -300,7 +304,7 @@ def on_stack(stack: Stack, monkeypatch: pytest.MonkeyPatch) -> Stack:
 
 
 def test_hz_of_a_realtime_plant_is_about_1_khz(on_stack: Stack) -> None:
-    reports = tp.topic_hz(STATE, window=1000, reports=4, spin_time_s=20, timeout_s=30, out=io.StringIO())
+    reports = topic_hz(STATE, window=1000, reports=4, spin_time_s=20, timeout_s=30, out=io.StringIO())
     last = reports[-1]
     assert last["window"] >= 500
     assert 800 <= last["rate"] <= 1200, reports
@@ -330,8 +334,8 @@ def test_info_counts_and_types(on_stack: Stack) -> None:
     with ThreadPoolExecutor(len(want) + 1) as pool:  # one discovery period for all of them
         while True:
             verbose = io.StringIO()
-            text = pool.submit(tp.topic_info, STATE, verbose=True, out=verbose)
-            infos = dict(zip(want, pool.map(lambda t: tp.topic_info(t, out=io.StringIO()), want)))
+            text = pool.submit(topic_info, STATE, verbose=True, out=verbose)
+            infos = dict(zip(want, pool.map(lambda t: topic_info(t, out=io.StringIO()), want)))
             text.result()
             counts = {t: (len(i["publishers"]), len(i["subscriptions"])) for t, i in infos.items()}
             if counts == want or time.monotonic() > deadline:
@@ -346,7 +350,7 @@ def test_info_counts_and_types(on_stack: Stack) -> None:
 
 def test_list_with_types(on_stack: Stack) -> None:
     out = io.StringIO()
-    topics = tp.topic_list(show_types=True, out=out)
+    topics = topic_list(show_types=True, out=out)
     for name in (STATE, TIP, VOLTS, f"{NS}/joint_states"):
         assert name in topics
         assert f"{name} [{topics[name][0]}]" in out.getvalue().splitlines()
@@ -374,7 +378,7 @@ def test_echoed_tip_state_is_the_recorded_one(stack: Stack) -> None:
 
 def test_report_and_plot_of_the_realtime_bag(stack: Stack, tmp_path: Path,
                                              capsys: pytest.CaptureFixture[str]) -> None:
-    from piezoarm_ros.tools.plotting import plot_response
+    from piezoarm_ros.analysis.plots import plot_response
 
     stack.finish()
     code, out, err = run_cli(["report", str(stack.bag), "--json", "--config", str(TESTBED)], capsys)
@@ -386,7 +390,7 @@ def test_report_and_plot_of_the_realtime_bag(stack: Stack, tmp_path: Path,
     for key, value in direct_stats(d, volts).items():
         assert entry["windows"][0][key] == pytest.approx(value, rel=1e-12, abs=1e-15), key
     assert entry["controlled"] and entry["samples"] == len(steps) > 1000
-    drawn = plot_response(rep.load_runs([str(stack.bag)], str(TESTBED)), str(tmp_path / "rt.png"))
+    drawn = plot_response(recorded.load_runs([str(stack.bag)], str(TESTBED)), str(tmp_path / "rt.png"))
     (_, t, dx), = drawn["x"]
     np.testing.assert_allclose(dx, d[:, 0], rtol=0, atol=1e-12)
     assert np.all(np.diff(t) > 0)  # consecutive steps of the realtime plant
