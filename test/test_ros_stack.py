@@ -106,6 +106,32 @@ def test_lockstep_equals_core(runs: dict[str, SimResult], model: Any, design: An
     assert_close(got["U"], core.U)
 
 
+@pytest.mark.parametrize("path", ["private", "public"])
+def test_lockstep_on_either_input_path_equals_core(path: str, runs: dict[str, SimResult], model: Any, design: Any,
+                                                   monkeypatch: pytest.MonkeyPatch, tmp_path: Path) -> None:
+    """The nodes' input path (rclpy's private rcl subscriptions and wait set, or the public
+    ``raw=True`` subscriptions on the executor, ``PIEZOARM_INPUT_PATH``) changes nothing: the
+    same bytes as the default run, the core's closed loop, and the plant reports the path it used."""
+    from piezoarm_ros.ros.inputs import INPUT_PATH_ENV
+
+    monkeypatch.setenv(INPUT_PATH_ENV, path)
+    duration = 0.5
+    result = run_sim(TESTBED, tmp_path / path, duration_s=duration, control=True, log=None, timeout_s=150)
+    core = simulate_sampled(model, design, duration=duration)
+    got = arrays(result.out)
+    assert_close(got["tip"], core.tip)
+    assert_close(got["U"], core.U)
+    steps = int(round(duration / model.arm.config.simulation.dt_s))
+    ours, default = payloads(result.out), payloads(runs["on_a"].out)
+    for topic in FOUR:
+        assert len(ours[topic]) == steps + 1
+        assert ours[topic] == default[topic][: steps + 1], topic
+    with BagReader(result.out) as reader:
+        reported = {kv.key: kv.value for m in reader.messages(["/diagnostics"])
+                    for s in reader.decode(m).status if s.name.endswith("plant") for kv in s.values}
+    assert reported["input_path"] == path
+
+
 def test_two_lockstep_runs_identical(runs: dict[str, SimResult]) -> None:
     a, b = payloads(runs["on_a"].out), payloads(runs["on_b"].out)
     for topic in (*FOUR, "/clock"):

@@ -417,6 +417,7 @@ class Plant(PiezoNode):
             "watchdog": "fired" if self.watchdog_fired else "ok", "watchdog_trips": self.watchdog_trips,
             "command_timeout_s": self.timeout,
             "last_command_step": "none" if self.last_command_step is None else self.last_command_step,
+            "input_path": self.inputs.path,
         }
         for kind in ("wrong_length", "nan", "inf", "stale", "unsolicited", "undecodable"):
             values[f"rejected_{kind}"] = self.faults.counts.get(f"rejected_{kind}", 0)

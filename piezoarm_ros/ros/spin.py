@@ -27,7 +27,7 @@ from rclpy.qos import QoSProfile
 from rclpy.signals import SignalHandlerOptions
 
 from ..errors import ConfigError, PiezoarmError
-from .inputs import DirectInputs, DirectSubscription, RCLError
+from .inputs import DirectInputs, DirectSubscription, RCLError, input_path
 from .stop import StopRequest, stop_signals
 
 PUBLISH_GIVE_UP_S = 60.0
@@ -143,8 +143,15 @@ SPIN_PERIOD_S = 0.1
 ACK_TIMEOUT_S = 5.0
 
 
-def make_executor(context: Context) -> Any:
-    """``rclpy.experimental.EventsExecutor`` for ``context`` (drive it with ``spin_once``)."""
+def make_executor(context: Context, path: str | None = None) -> Any:
+    """The executor of a node on input path ``path`` (default: :func:`~piezoarm_ros.ros.inputs.input_path`),
+    driven with ``spin_once``: ``rclpy.experimental.EventsExecutor`` on the private path; on the
+    public one ``SingleThreadedExecutor``, which delivers the inputs and, unlike the 7.1.x
+    EventsExecutor (a SystemError), calls callbacks that take the ``MessageInfo``."""
+    if (path or input_path()) == "public":
+        from rclpy.executors import SingleThreadedExecutor
+
+        return SingleThreadedExecutor(context=context)
     from rclpy.experimental import EventsExecutor
 
     return EventsExecutor(context=context)
@@ -230,7 +237,7 @@ def run_node(name: str, factory: Callable[[Context], PiezoNode], args: list[str]
     with stop_signals(stop):
         try:
             node = factory(context)
-            executor = make_executor(context)
+            executor = make_executor(context, node.inputs.path)
             executor.add_node(node)
             node.inputs.bind(executor)
             while node.exit_code is None and stop.signum is None and context.ok():
