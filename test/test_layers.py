@@ -1,0 +1,112 @@
+"""The package imports only downward: every import between piezoarm_ros's layers, read with ast.
+
+Layers, bottom to top (each a folder, or the one module ``bag``):
+``core`` -> ``bag`` -> ``analysis`` -> ``ros`` -> ``nodes`` -> ``launch`` -> ``cli``.
+``errors`` and ``protocol`` (names and the step tag) sit below all of them. A module may import
+its own layer and the layers below; ``core``, ``bag`` and ``analysis`` import no ROS at all.
+"""
+from __future__ import annotations
+
+import ast
+from pathlib import Path
+
+import pytest
+
+PACKAGE = Path(__file__).resolve().parents[1] / "piezoarm_ros"
+LAYERS = ("core", "bag", "analysis", "ros", "nodes", "launch", "cli")
+BASE = ("errors", "protocol")
+ROS_MODULES = ("rclpy", "rcl_interfaces", "std_msgs", "sensor_msgs", "rosgraph_msgs", "diagnostic_msgs",
+               "builtin_interfaces")
+"""The ROS client library and message packages (``ament_index_python``, a pure-Python lookup of
+installed package shares, is not among them)."""
+ROS_FREE = ("core", "bag", "analysis", *BASE)
+
+
+def _modules() -> list[Path]:
+    return sorted(p for p in PACKAGE.rglob("*.py") if "__pycache__" not in p.parts)
+
+
+def _name(path: Path) -> list[str]:
+    parts = list(path.relative_to(PACKAGE.parent).with_suffix("").parts)
+    return parts[:-1] if parts[-1] == "__init__" else parts
+
+
+def _imports(path: Path, source: str) -> list[tuple[int, str]]:
+    """Every module an import statement of ``source`` (the text of ``path``) names (absolute,
+    dotted), with its line; function-level imports included."""
+    here = _name(path)
+    package = here if path.name == "__init__.py" else here[:-1]
+    found = []
+    for node in ast.walk(ast.parse(source, str(path))):
+        if isinstance(node, ast.Import):
+            found += [(node.lineno, alias.name) for alias in node.names]
+        elif isinstance(node, ast.ImportFrom):
+            if node.level:
+                base = package[: len(package) - node.level + 1]
+                target = ".".join(base + ([node.module] if node.module else []))
+                if node.module is None:  # from . import x: x may be a module
+                    found += [(node.lineno, f"{target}.{alias.name}") for alias in node.names]
+                    continue
+            else:
+                target = node.module or ""
+            found.append((node.lineno, target))
+    return found
+
+
+def _layer(dotted: str) -> str | None:
+    parts = dotted.split(".")
+    if parts[0] != "piezoarm_ros" or len(parts) < 2:
+        return None
+    return parts[1]
+
+
+def _rank(layer: str) -> int:
+    return -1 if layer in BASE else LAYERS.index(layer)
+
+
+def test_every_module_belongs_to_a_layer() -> None:
+    for path in _modules():
+        name = _name(path)
+        if len(name) == 1:  # piezoarm_ros/__init__.py
+            continue
+        assert name[1] in LAYERS + BASE, f"{path.relative_to(PACKAGE.parent)}: not in a layer {LAYERS + BASE}"
+
+
+def violations(path: Path, source: str) -> list[str]:
+    """The imports of ``source`` (module ``path``) that go up or sideways, or into ROS from a
+    ROS-free layer."""
+    name = _name(path)
+    if len(name) == 1:
+        return []
+    own = name[1]
+    bad = []
+    for line, target in _imports(path, source):
+        root = target.split(".")[0]
+        if own in ROS_FREE and root in ROS_MODULES:
+            bad.append(f"line {line}: {target} (layer {own} imports no ROS)")
+        layer = _layer(target)
+        if layer is None or layer == own:
+            continue
+        if layer not in LAYERS + BASE:
+            bad.append(f"line {line}: {target} is in no layer")
+        elif _rank(layer) >= _rank(own):
+            bad.append(f"line {line}: {target} ({layer} is not below {own})")
+    return bad
+
+
+@pytest.mark.parametrize("path", _modules(), ids=lambda p: str(p.relative_to(PACKAGE.parent)))
+def test_imports_go_downward_only(path: Path) -> None:
+    bad = violations(path, path.read_text("utf-8"))
+    assert not bad, f"{path.relative_to(PACKAGE.parent)}: " + "; ".join(bad)
+
+
+def test_the_checker_sees_upward_sideways_and_ros_imports() -> None:
+    """Relative imports are resolved (``from ..launch.sim`` in ``analysis/`` is ``launch``, above
+    it), function-level imports count, and a ROS import from a ROS-free layer is flagged."""
+    source = ("from . import runs\nfrom ..core.model import Model\n"
+              "def f():\n    from ..launch.sim import run_sim\n    import rclpy\n")
+    bad = violations(PACKAGE / "analysis" / "x.py", source)
+    assert bad == ["line 4: piezoarm_ros.launch.sim (launch is not below analysis)",
+                   "line 5: rclpy (layer analysis imports no ROS)"]
+    assert violations(PACKAGE / "ros" / "x.py", "from ..ros import qos\nfrom ..nodes import plant\n") == [
+        "line 2: piezoarm_ros.nodes (nodes is not below ros)"]
