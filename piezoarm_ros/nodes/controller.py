@@ -18,22 +18,21 @@ the newest one (KEEP_LAST 1), so it never works on stale states.
 from __future__ import annotations
 
 from dataclasses import dataclass
+from typing import Any
 
 import numpy as np
 from diagnostic_msgs.msg import DiagnosticArray, DiagnosticStatus
 from rcl_interfaces.msg import SetParametersResult
-from rclpy.context import Context
 from rclpy.parameter import Parameter
 from std_msgs.msg import Float64MultiArray
 
 from ..core.lqr import damping_ratios, design_lqr
-from ..protocol import DEFAULT_NAMESPACE, DIAGNOSTICS_TOPIC, MODES, STATE_LABEL, STATE_TOPIC, VOLTAGE_TOPIC
+from ..protocol import DIAGNOSTICS_TOPIC, MODES, STATE_LABEL, STATE_TOPIC, VOLTAGE_TOPIC
 from ..ros.diagnostics import FaultCounter, diagnostic_status
-from ..ros.params import declare_params, load_model, param
+from ..ros.params import load_model, param
 from ..ros.qos import DIAGNOSTICS_QOS, stream_qos
 from ..ros.spin import PiezoNode, run_node
-from ..ros.wire import ArrayWire, aligned, aligned_empty, as_doubles, check_vector, float_array, set_step
-from ..errors import MessageError
+from ..ros.wire import ArrayWire, aligned, aligned_empty, as_doubles, decode_checked, float_array, set_step
 
 
 @dataclass(frozen=True)
@@ -51,10 +50,12 @@ class ControllerParams:
 class Controller(PiezoNode):
     """The sampled LQR controller (see the module docstring)."""
 
-    def __init__(self, *, context: Context | None = None, namespace: str = DEFAULT_NAMESPACE,
-                 parameter_overrides: list[Parameter] | None = None) -> None:
-        super().__init__("controller", namespace=namespace, context=context, parameter_overrides=parameter_overrides)
-        p = self.params = declare_params(self, ControllerParams)
+    Params = ControllerParams
+
+    def __init__(self, **kwargs: Any) -> None:
+        """``kwargs``: rclpy Node's (``context``, ``namespace``, ``parameter_overrides``)."""
+        super().__init__("controller", **kwargs)
+        p = self.params
         cfg, model = load_model(p.config)
         self.design = design = design_lqr(model)
         self.control_enabled = p.control_enabled
@@ -95,16 +96,10 @@ class Controller(PiezoNode):
 
     def _on_state(self, data: bytes) -> None:
         """Answer one serialized state with ``clip(-K x)`` (zeros when control is off)."""
-        try:
-            tag, x = self._wire_state.decode(data)
-        except MessageError as exc:
-            self.faults.report("rejected_undecodable", f"state rejected: {exc}: not answered")
+        checked = decode_checked(self._wire_state, data, self.faults, "state (not answered)")
+        if checked is None:
             return
-        fault = check_vector(x, self._n)
-        if fault is not None:
-            self.faults.report(f"rejected_{fault}", f"state rejected ({x.size} values, expected {self._n} finite "
-                               f"ones): not answered")
-            return
+        tag, x = checked
         if self.control_enabled:
             np.copyto(self._xbuf, x)
             u = np.matmul(self._neg_k, self._xbuf, out=self._ubuf)

@@ -28,73 +28,53 @@ Topics (namespace ``/piezoarm`` by default; ``-r __ns:=/other`` moves them):
 ====================  =============================  =================================================
 
 The Float64MultiArray topics carry the step tag ``dim[1] = ("step=0000000042", 1, 1)``
-(:mod:`piezoarm_ros.protocol`). Messages go out and come in as CDR bytes of fixed layouts
-(:mod:`piezoarm_ros.ros.wire`), identical to what rclpy would serialize.
+(:mod:`piezoarm_ros.protocol`), as CDR bytes of fixed layouts (:mod:`piezoarm_ros.ros.wire`).
 
-Commands: a wrong length, NaN or infinity, bytes that are no Float64MultiArray, a step tag the
-plant has not published (realtime: negative or ahead of the last published step; lockstep: any
-other than the step waited for) are rejected, counted by kind (``rejected_<kind>`` in
-``/diagnostics``) and warned about (at most once a second per kind, naming it); values beyond
-``controller.voltage_limit_v`` are clamped and counted. ``commands_received`` in ``/diagnostics``
-is always ``commands_accepted + commands_rejected``.
+**lockstep** (default): after the controller (and, with ``wait_for_recorder``, a recorder on
+every topic) has matched for ``settle_s``, for ``k = 0..N`` (``N = round(duration_s / dt)``):
+publish ``X_k``, wait for the one command tagged ``step=k``, and (``k < N``) step
+``X_{k+1} = Φ X_k + Γ0 u_k``: the ``X``, ``U`` and ``tip`` of
+:func:`~piezoarm_ros.core.simulate.simulate_sampled`, ``N + 1`` messages per topic. A command
+tagged with another step (stale, repeated, a second controller) is rejected and counted, so no
+step is lost, doubled or answered twice; no answer within ``command_timeout_s`` ends the run
+(exit 1).
 
-**lockstep** (default). Before step 0 the plant waits until the controller subscribes to
-``state`` and publishes on ``piezo_voltages`` (and, with ``wait_for_recorder``, until a recorder
-subscribes to every topic), for ``settle_s`` more. Then, for ``k = 0, 1, ..., N``
-(``N = round(duration_s / dt)``): publish ``X_k`` on ``state``, ``tip_state``, ``joint_states``
-and ``/clock`` (sim time ``k dt``), wait for the one command tagged ``step=k``, and (for
-``k < N``) step ``X_{k+1} = Φ X_k + Γ0 u_k``. So a run holds ``N + 1`` messages on each of the
-four topics, states and commands for ``k = 0..N``, exactly the ``X``, ``U`` and ``tip`` of
-:func:`piezoarm_ros.core.simulate.simulate_sampled`. Strict alternation over RELIABLE KEEP_ALL
-QoS means one command in flight at a time; the tag makes it checkable: a command tagged with
-another step (a stale or repeated answer, a second controller) is rejected and counted, never
-applied, so no step is lost, doubled or answered twice. If no answer comes within
-``command_timeout_s`` the plant gives up with a message naming the step (exit 1).
+**realtime**: ticks at ``t0 + (j + 1) dt`` (wall; a late tick is not skipped), each stepping with
+the newest command held; an answer older than the last published step counts as late. No
+command for ``command_timeout_s`` while the plant was listening fires the watchdog: zero volts
+(``applied_voltages`` shows them) until commands come back.
 
-**realtime**. Ticks on a fixed wall-clock schedule ``t0 + (j + 1) dt`` (the spin loop sleeps
-until ``busy_wait_s`` before a tick, then waits actively; a late tick is not skipped, the
-schedule catches up). At tick ``j`` the plant steps with the newest command it holds and
-publishes ``X_j``. When the controller answers every state before the next tick this is the
-lockstep run; an answer that arrives when a newer state is out (its tag is older than the last
-published step) is counted late. Watchdog: no command for ``command_timeout_s`` while the plant
-was listening (the ticks of a plant catching up after a stall of its own do not count: it has
-not read what is waiting) -> zero volts and WARN in ``/diagnostics`` until commands come back;
-``applied_voltages`` shows the voltages applied at every step. ``/diagnostics`` carries the tick
-timing (lateness, period) and the round trip plant -> controller -> plant (from the step tags).
-In lockstep ``applied_voltages`` is not published: the voltages applied at step ``k`` are the
-command tagged ``step=k``, clamped.
-
-``/diagnostics`` also reports, per published topic, how many messages went out
-(``published <topic>``), so a bag's counts can be checked against them, the step of the last
-command accepted (``last_command_step``) and the watchdog's state.
+Commands with a wrong length, NaN/infinity, undecodable bytes or a step not published are
+rejected, counted by kind (``rejected_<kind>`` in ``/diagnostics``) and warned about (at most once
+a second per kind); values beyond ``controller.voltage_limit_v`` are clamped and counted.
+``/diagnostics`` also gives the published count per topic (to check a bag against), the last
+accepted command's step, the watchdog, the tick timing and the round trip.
 """
 from __future__ import annotations
 
 import math
 import time
 from dataclasses import dataclass
+from typing import Any
 
 import numpy as np
 from diagnostic_msgs.msg import DiagnosticArray, DiagnosticStatus
-from rclpy.context import Context
-from rclpy.parameter import Parameter
 from rosgraph_msgs.msg import Clock
 from sensor_msgs.msg import JointState
 from std_msgs.msg import Float64MultiArray
 
 from ..core.arm import JOINT_NAMES
-from ..errors import MessageError
 from . import PLANT_RUNNING, announce_ready
 from ..protocol import (
-    APPLIED_TOPIC, CLOCK_TOPIC, DEFAULT_NAMESPACE, DIAGNOSTICS_TOPIC, JOINT_TOPIC, MODES, STATE_LABEL,
+    APPLIED_TOPIC, CLOCK_TOPIC, DIAGNOSTICS_TOPIC, JOINT_TOPIC, MODES, STATE_LABEL,
     STATE_TOPIC, TIP_LABEL, TIP_TOPIC, VOLTAGE_TOPIC,
 )
 from ..ros.diagnostics import FaultCounter, Histogram, diagnostic_status
 from ..ros.libc import set_timer_slack
-from ..ros.params import declare_params, load_model, param
+from ..ros.params import load_model, param
 from ..ros.qos import DIAGNOSTICS_QOS, stream_qos
 from ..ros.spin import PiezoNode, run_node
-from ..ros.wire import ArrayWire, ClockWire, JointStateWire, aligned, aligned_empty, check_vector, stamp
+from ..ros.wire import ArrayWire, ClockWire, JointStateWire, aligned, aligned_empty, decode_checked, stamp
 
 DEFAULT_TIMEOUT_S = {"lockstep": 5.0, "realtime": 0.05}
 ON_TIME_US = 500.0
@@ -129,10 +109,12 @@ class PlantParams:
 class Plant(PiezoNode):
     """The simulated testbed (see the module docstring for topics and protocol)."""
 
-    def __init__(self, *, context: Context | None = None, namespace: str = DEFAULT_NAMESPACE,
-                 parameter_overrides: list[Parameter] | None = None) -> None:
-        super().__init__("plant", namespace=namespace, context=context, parameter_overrides=parameter_overrides)
-        p = self.params = declare_params(self, PlantParams)
+    Params = PlantParams
+
+    def __init__(self, **kwargs: Any) -> None:
+        """``kwargs``: rclpy Node's (``context``, ``namespace``, ``parameter_overrides``)."""
+        super().__init__("plant", **kwargs)
+        p = self.params
         cfg, model = load_model(p.config)
         self.model = model
         self.dt = cfg.simulation.dt_s
@@ -294,17 +276,10 @@ class Plant(PiezoNode):
         """Check one serialized command and apply it (lockstep) or hold it (realtime)."""
         now = time.perf_counter()
         self.received += 1
-        try:
-            tag, u = self._wire_cmd.decode(data)
-        except MessageError as exc:
-            self.faults.report("rejected_undecodable", f"command rejected: {exc}")
+        checked = decode_checked(self._wire_cmd, data, self.faults, "command")
+        if checked is None:
             return
-        fault = check_vector(u, self.model.n_patches)
-        if fault is not None:
-            detail = {"wrong_length": f"{u.size} values, expected {self.model.n_patches} (one per patch)",
-                      "nan": "NaN in the voltages", "inf": "infinite voltage"}[fault]
-            self.faults.report(f"rejected_{fault}", f"command rejected: {detail}")
-            return
+        tag, u = checked
         if not self.running or self.finished:
             self.faults.report("rejected_unsolicited", f"command tagged step {tag} while no step is running")
             return

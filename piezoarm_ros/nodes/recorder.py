@@ -25,15 +25,13 @@ from dataclasses import dataclass
 from functools import partial
 from typing import Any
 
-from rclpy.context import Context
-from rclpy.parameter import Parameter
 
 from ..bag import BagWriter
 from ..errors import BagError, ConfigError
-from ..protocol import CLOCK_TOPIC, DEFAULT_NAMESPACE, DIAGNOSTICS_TOPIC
+from ..protocol import CLOCK_TOPIC, DIAGNOSTICS_TOPIC
 from ..ros.graph import message_class
 from ..ros.libc import release_free_memory
-from ..ros.params import declare_params, param
+from ..ros.params import param
 from ..ros.qos import compatible_qos, offered_to_bag_qos, weakest_offer
 from ..ros.spin import PiezoNode, run_node
 
@@ -65,10 +63,12 @@ class RecorderParams:
 class Recorder(PiezoNode):
     """The bag recorder (see the module docstring)."""
 
-    def __init__(self, *, context: Context | None = None, namespace: str = DEFAULT_NAMESPACE,
-                 parameter_overrides: list[Parameter] | None = None) -> None:
-        super().__init__("recorder", namespace=namespace, context=context, parameter_overrides=parameter_overrides)
-        p = self.params = declare_params(self, RecorderParams)
+    Params = RecorderParams
+
+    def __init__(self, **kwargs: Any) -> None:
+        """``kwargs``: rclpy Node's (``context``, ``namespace``, ``parameter_overrides``)."""
+        super().__init__("recorder", **kwargs)
+        p = self.params
         if not p.output:
             raise ConfigError("parameter output: not set (pass -p output:=runs/NAME)")
         self._wanted = tuple(self.resolve_topic_name(t) for t in p.topics)

@@ -27,7 +27,9 @@ from rclpy.qos import QoSProfile
 from rclpy.signals import SignalHandlerOptions
 
 from ..errors import ConfigError, PiezoarmError
+from ..protocol import DEFAULT_NAMESPACE
 from .inputs import DirectInputs, DirectSubscription, RCLError, input_path
+from .params import declare_params
 from .stop import StopRequest, stop_signals
 
 PUBLISH_GIVE_UP_S = 60.0
@@ -50,8 +52,13 @@ class PiezoNode(Node):
     """How often the spin loop lets the executor run (timers, parameter services) while the node
     waits on its direct inputs (s)."""
 
-    def __init__(self, node_name: str, **kwargs: Any) -> None:
-        super().__init__(node_name, **kwargs)
+    Params: type | None = None
+    """The node's parameter dataclass (:func:`~piezoarm_ros.ros.params.param` fields): declared,
+    read and validated in ``__init__`` into :attr:`params`."""
+
+    def __init__(self, node_name: str, *, namespace: str = DEFAULT_NAMESPACE, **kwargs: Any) -> None:
+        super().__init__(node_name, namespace=namespace, **kwargs)
+        self.params: Any = declare_params(self, self.Params) if self.Params is not None else None
         self._published: dict[Any, int] = {}  # messages sent by publish_waiting, per publisher
         self.inputs = DirectInputs(self.context)
         """The node's per-step inputs (:mod:`piezoarm_ros.ros.inputs`)."""

@@ -241,3 +241,23 @@ def check_vector(values: np.ndarray, size: int) -> str | None:
     if not np.isfinite(values).all():
         return "nan" if np.isnan(values).any() else "inf"
     return None
+
+
+def decode_checked(wire: ArrayWire, data: bytes, faults: Any, what: str) -> tuple[int | None, np.ndarray] | None:
+    """``(step tag, values)`` of one serialized message of ``wire``'s topic holding ``wire.size``
+    finite values; else None, the fault counted in ``faults`` (a
+    :class:`~piezoarm_ros.ros.diagnostics.FaultCounter`) as ``rejected_undecodable``,
+    ``rejected_wrong_length``, ``rejected_nan`` or ``rejected_inf`` and warned about as
+    ``<what> rejected: ...``: a node never acts on a malformed input."""
+    try:
+        tag, values = wire.decode(data)
+    except MessageError as exc:
+        faults.report("rejected_undecodable", f"{what} rejected: {exc}")
+        return None
+    fault = check_vector(values, wire.size)
+    if fault is not None:
+        detail = {"wrong_length": f"{values.size} values, expected {wire.size}", "nan": "NaN in the values",
+                  "inf": "an infinite value"}[fault]
+        faults.report(f"rejected_{fault}", f"{what} rejected: {detail}")
+        return None
+    return tag, values
