@@ -110,3 +110,20 @@ def test_the_checker_sees_upward_sideways_and_ros_imports() -> None:
                    "line 5: rclpy (layer analysis imports no ROS)"]
     assert violations(PACKAGE / "ros" / "x.py", "from ..ros import qos\nfrom ..nodes import plant\n") == [
         "line 2: piezoarm_ros.nodes (nodes is not below ros)"]
+
+
+def test_the_command_line_builds_without_ros() -> None:
+    """``piezoarm --help`` and the core verbs need no ROS: with rclpy and the message packages
+    made unimportable, every verb still registers (the ROS layers are imported when one runs)."""
+    import subprocess
+    import sys
+
+    blocked = ", ".join(repr(m) for m in ROS_MODULES)
+    code = (f"import sys\nfor m in ({blocked},): sys.modules[m] = None\n"
+            "from piezoarm_ros.cli import build_parser\n"
+            "names = sorted(build_parser()._subparsers._group_actions[0].choices)\nprint(' '.join(names))\n")
+    proc = subprocess.run([sys.executable, "-c", code], capture_output=True, text=True, timeout=60,
+                          cwd=PACKAGE.parent)
+    assert proc.returncode == 0, proc.stderr
+    assert proc.stdout.split() == sorted(["demo", "modes", "schema", "simulate", "bag", "sim", "replay", "topic",
+                                          "plot", "report"])

@@ -4,7 +4,7 @@ from __future__ import annotations
 
 import argparse
 
-from ..nodes.player import add_arguments, run_from_args
+from ..ros.playback import add_arguments
 
 def register(sub: argparse._SubParsersAction) -> None:
     """Add ``piezoarm replay``."""
@@ -13,4 +13,10 @@ def register(sub: argparse._SubParsersAction) -> None:
                        epilog="Open loop into a fresh lockstep plant: piezoarm replay BAG --topics "
                               "/piezoarm/piezo_voltages --lockstep-with /piezoarm/state")
     add_arguments(p)
-    p.set_defaults(func=lambda args: run_from_args(args, ["piezoarm"]))
+    p.set_defaults(func=_run)
+
+
+def _run(args: argparse.Namespace) -> int:
+    from ..nodes.player import run_from_args  # rclpy: only when a bag is replayed
+
+    return run_from_args(args, ["piezoarm"])

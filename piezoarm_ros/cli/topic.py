@@ -6,7 +6,6 @@ import argparse
 from collections.abc import Callable
 from typing import Any
 
-from ..ros.echo import topic_echo, topic_hz
 from ..ros.graph import SPIN_S, WAIT_S, topic_info, topic_list
 
 def _positive(kind: type) -> Callable[[str], Any]:
@@ -33,6 +32,8 @@ def _cmd_info(a: argparse.Namespace) -> int:
 
 
 def _cmd_echo(a: argparse.Namespace) -> int:
+    from ..ros.echo import topic_echo  # rclpy's QoS: only when run
+
     try:
         topic_echo(a.topic, once=a.once, field=a.field, spin_time_s=a.spin_time, timeout_s=a.timeout,
                    qos_depth=a.qos_depth)
@@ -42,6 +43,8 @@ def _cmd_echo(a: argparse.Namespace) -> int:
 
 
 def _cmd_hz(a: argparse.Namespace) -> int:
+    from ..ros.echo import topic_hz
+
     try:
         topic_hz(a.topic, window=a.window, spin_time_s=a.spin_time, reports=a.reports, timeout_s=a.timeout)
     except KeyboardInterrupt:  # Ctrl-C is how an endless hz ends

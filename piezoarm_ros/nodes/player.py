@@ -61,7 +61,7 @@ from ..bag import BagMessage, BagReader
 from ..errors import ConfigError, PiezoarmError, one_line
 from ..protocol import CLOCK_TOPIC
 from ..ros.graph import message_class, resolve_topic
-from ..ros.playback import PlannedTopic, ReplayOptions, ReplayResult, plan
+from ..ros.playback import PlannedTopic, ReplayOptions, ReplayResult, add_arguments, plan
 from ..ros.qos import compatible_qos, load_qos_overrides
 from ..ros.spin import ros_arguments_error
 from ..ros.stop import StopRequest, stop_signals
@@ -329,31 +329,6 @@ def replay(bag: str | Path, options: ReplayOptions, *, ros_args: Sequence[str] |
                         player.close()
             finally:
                 rclpy.try_shutdown(context=context)
-
-
-def add_arguments(p: argparse.ArgumentParser) -> None:
-    """The options of ``piezoarm replay`` and of the ``replay`` executable."""
-    p.add_argument("bag", help="bag directory (or .mcap file) to replay")
-    p.add_argument("-r", "--rate", type=float, default=1.0, help="playback speed factor (default 1)")
-    p.add_argument("-l", "--loop", action="store_true", help="start again after the last message, until Ctrl-C")
-    p.add_argument("--topics", nargs="+", metavar="TOPIC", help="replay only these topics (default: all)")
-    p.add_argument("--start-offset", type=float, default=0.0, metavar="SECONDS",
-                   help="skip the first SECONDS of the bag (default 0)")
-    p.add_argument("--clock", type=float, nargs="?", const=40.0, default=None, metavar="HZ",
-                   help="publish /clock from the bag's time at HZ (default 40 Hz when given without a value)")
-    p.add_argument("--remap", action="append", default=[], metavar="OLD:=NEW",
-                   help="publish topic OLD on NEW (ROS remap rule; repeatable)")
-    p.add_argument("-d", "--delay", type=float, default=0.0, metavar="SECONDS",
-                   help="wait SECONDS after creating the publishers before the first message")
-    p.add_argument("--wait-for-subscribers", action="store_true",
-                   help="before the first message, wait until every topic has a subscriber")
-    p.add_argument("--qos-profile-overrides-path", metavar="FILE",
-                   help="YAML mapping topic names to the QoS to publish them with (as ros2 bag play)")
-    p.add_argument("--lockstep-with", metavar="TOPIC",
-                   help="no timing: publish the next message each time one arrives on TOPIC "
-                        "(open loop into a lockstep plant: --lockstep-with /piezoarm/state)")
-    p.add_argument("--lockstep-timeout", type=float, default=30.0, metavar="SECONDS",
-                   help="in lockstep, give up when nothing arrived on TOPIC for SECONDS (0: never; default 30)")
 
 
 def options_from_args(args: argparse.Namespace) -> ReplayOptions:

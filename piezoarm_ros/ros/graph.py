@@ -6,6 +6,7 @@ With no daemon keeping the graph, each call discovers it afresh: ``list`` and ``
 participant often misses the first announcements of a busy one), then until the graph has been
 quiet for :data:`SETTLE_S`. The tool's node is hidden (its name starts with ``_``) and has no
 parameter services. A topic that does not appear within ``--spin-time`` is an error (exit code 1).
+rclpy is imported when a node is made, so that the ``piezoarm`` command builds without it.
 """
 from __future__ import annotations
 
@@ -16,12 +17,6 @@ import time
 from collections.abc import Callable, Iterator
 from contextlib import contextmanager
 from typing import IO, Any
-
-import rclpy
-from rclpy.context import Context
-from rclpy.executors import SingleThreadedExecutor
-from rclpy.node import Node
-from rclpy.signals import SignalHandlerOptions
 
 from ..errors import BagError, ConfigError, PiezoarmError, one_line
 from .stop import StopRequest, stop_signals
@@ -62,6 +57,11 @@ def message_class(type_name: str) -> type:
 @contextmanager
 def tool_node(name: str = "topic") -> Iterator[Any]:
     """A hidden node in its own context; SIGINT/SIGTERM raise KeyboardInterrupt meanwhile."""
+    import rclpy
+    from rclpy.context import Context
+    from rclpy.node import Node
+    from rclpy.signals import SignalHandlerOptions
+
     context = Context()
     rclpy.init(args=[], context=context, signal_handler_options=SignalHandlerOptions.NO)
     node = None
@@ -133,6 +133,8 @@ def resolve_topic(node: Any, topic: str, what: str | None = None) -> str:
 
 def spin_node_until(node: Any, until: Callable[[], bool], timeout_s: float | None) -> bool:
     """Spin ``node`` until ``until()`` is true (True) or ``timeout_s`` passed (False)."""
+    from rclpy.executors import SingleThreadedExecutor
+
     executor = SingleThreadedExecutor(context=node.context)
     executor.add_node(node)
     deadline = None if not timeout_s else time.monotonic() + timeout_s

@@ -2,6 +2,7 @@
 message classes and QoS, the start time) checked against the bag before anything is published."""
 from __future__ import annotations
 
+import argparse
 import math
 import re
 from dataclasses import dataclass, field
@@ -11,7 +12,6 @@ from ..bag import BagReader
 from ..errors import BagError, ConfigError
 from ..protocol import CLOCK_TOPIC
 from .graph import message_class
-from .qos import qos_from_offered, qos_from_profile
 
 _REMAP = re.compile(r"^[^:=\s]+:=[^:=\s]+$")
 
@@ -112,6 +112,8 @@ def plan(reader: BagReader, options: ReplayOptions, err: IO[str] | None) -> tupl
 
     Everything a bag can get wrong is found here, before anything is published.
     """
+    from .qos import qos_from_offered, qos_from_profile  # rclpy: not needed to build the command line
+
     if reader.truncated:
         raise BagError(f"{reader.path}: truncated (its recorder was killed?); complete it first: "
                        f"`piezoarm bag recover {reader.path.parent}`")
@@ -144,3 +146,28 @@ def plan(reader: BagReader, options: ReplayOptions, err: IO[str] | None) -> tupl
     if sum(reader.topics[t.name].message_count for t in topics) == 0:
         raise BagError(f"{reader.path}: no messages on {', '.join(names) or 'the selected topics'}")
     return topics, start_ns
+
+
+def add_arguments(p: argparse.ArgumentParser) -> None:
+    """The options of ``piezoarm replay`` and of the ``replay`` executable."""
+    p.add_argument("bag", help="bag directory (or .mcap file) to replay")
+    p.add_argument("-r", "--rate", type=float, default=1.0, help="playback speed factor (default 1)")
+    p.add_argument("-l", "--loop", action="store_true", help="start again after the last message, until Ctrl-C")
+    p.add_argument("--topics", nargs="+", metavar="TOPIC", help="replay only these topics (default: all)")
+    p.add_argument("--start-offset", type=float, default=0.0, metavar="SECONDS",
+                   help="skip the first SECONDS of the bag (default 0)")
+    p.add_argument("--clock", type=float, nargs="?", const=40.0, default=None, metavar="HZ",
+                   help="publish /clock from the bag's time at HZ (default 40 Hz when given without a value)")
+    p.add_argument("--remap", action="append", default=[], metavar="OLD:=NEW",
+                   help="publish topic OLD on NEW (ROS remap rule; repeatable)")
+    p.add_argument("-d", "--delay", type=float, default=0.0, metavar="SECONDS",
+                   help="wait SECONDS after creating the publishers before the first message")
+    p.add_argument("--wait-for-subscribers", action="store_true",
+                   help="before the first message, wait until every topic has a subscriber")
+    p.add_argument("--qos-profile-overrides-path", metavar="FILE",
+                   help="YAML mapping topic names to the QoS to publish them with (as ros2 bag play)")
+    p.add_argument("--lockstep-with", metavar="TOPIC",
+                   help="no timing: publish the next message each time one arrives on TOPIC "
+                        "(open loop into a lockstep plant: --lockstep-with /piezoarm/state)")
+    p.add_argument("--lockstep-timeout", type=float, default=30.0, metavar="SECONDS",
+                   help="in lockstep, give up when nothing arrived on TOPIC for SECONDS (0: never; default 30)")
