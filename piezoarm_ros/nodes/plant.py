@@ -1,31 +1,18 @@
 """``plant``: the testbed model stepped exactly (Eq. 8, zero-order hold) every ``dt``.
 
-Topics (namespace ``/piezoarm`` by default; ``-r __ns:=/other`` moves them):
+Topics (namespace ``/piezoarm`` by default, ``-r __ns:=/other`` moves them), Float64MultiArray
+unless said:
 
-====================  =============================  =================================================
-``state``             std_msgs/Float64MultiArray     ``X_k = [q, q̇]`` (2n values, m, rad, m/s, rad/s);
-                                                     ``dim[0] = ("X=[q,qdot]", 2n, 2n)``, the entries in
-                                                     the order of ``model.arm.state_labels()``
-``tip_state``         std_msgs/Float64MultiArray     end-effector (node 11) ``[x, y, theta, vx, vy,
-                                                     omega]``, world frame, absolute, SI;
-                                                     ``dim[0] = ("x,y,theta,vx,vy,omega", 6, 6)``
-``joint_states``      sensor_msgs/JointState         ``shoulder, elbow, wrist``: position = configured
-                                                     angle + elastic rotation across the joint (rad),
-                                                     velocity (rad/s), effort = the joint spring's
-                                                     moment (N·m); ``header.stamp`` = simulation time,
-                                                     ``frame_id = "world"`` (the planar frame the
-                                                     shoulder angle is measured in)
-``/clock``            rosgraph_msgs/Clock            simulation time ``k dt``
-``/diagnostics``      diagnostic_msgs/DiagnosticArray about every ``diagnostics_period_s`` of wall time
-``applied_voltages``  std_msgs/Float64MultiArray     realtime only: the voltages the plant applied
-                                                     over step ``k`` (V, one per patch), tagged
-                                                     ``step=k``: ``X_{k+1} = Φ X_k + Γ0 u_k`` with
-                                                     this ``u_k`` (the held command, clamped; zeros
-                                                     while the watchdog has fired). ``N`` messages in a
-                                                     run of ``N`` steps (``k = 0..N-1``)
-``piezo_voltages``    std_msgs/Float64MultiArray     subscribed: one voltage per patch (V), in the
-                                                     order of ``piezo.elements``
-====================  =============================  =================================================
+- ``state``: ``X_k = [q, q̇]`` (2n values; m, rad, m/s, rad/s) in the order of
+  ``model.arm.state_labels()``; ``tip_state``: node 11 ``[x, y, θ, vx, vy, ω]``, world frame,
+  absolute, SI;
+- ``joint_states`` (sensor_msgs/JointState): shoulder, elbow, wrist; position = configured angle
+  + elastic rotation across the joint (rad), velocity (rad/s), effort = the joint spring's moment
+  (N·m); stamp = simulation time, ``frame_id = "world"``;
+- ``/clock``: simulation time ``k dt``; ``/diagnostics`` every ``diagnostics_period_s`` (wall);
+- ``applied_voltages`` (realtime only): the ``u_k`` of ``X_{k+1} = Φ X_k + Γ0 u_k`` (V, one per
+  patch, clamped; zeros while the watchdog has fired), tagged ``step=k``, ``k = 0..N-1``;
+- subscribed, ``piezo_voltages``: one voltage per patch (V) in the order of ``piezo.elements``.
 
 The Float64MultiArray topics carry the step tag ``dim[1] = ("step=0000000042", 1, 1)``
 (:mod:`piezoarm_ros.protocol`), as CDR bytes of fixed layouts (:mod:`piezoarm_ros.ros.wire`).

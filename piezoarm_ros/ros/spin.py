@@ -26,7 +26,7 @@ from rclpy.node import Node
 from rclpy.qos import QoSProfile
 from rclpy.signals import SignalHandlerOptions
 
-from ..errors import ConfigError, PiezoarmError
+from ..errors import ConfigError, PiezoarmError, one_line
 from ..protocol import DEFAULT_NAMESPACE
 from .inputs import DirectInputs, DirectSubscription, RCLError, input_path
 from .params import declare_params
@@ -209,7 +209,7 @@ _RCL_LOCATION = re.compile(r",? at /\S+:\d+")
 def ros_arguments_error(exc: BaseException) -> ConfigError:
     """rcl's refusal of the command line (``--ros-args``: a remap rule, ``-p``, ``--params-file``,
     ``--log-level``) as one :class:`ConfigError` line, without rcl's source locations."""
-    text = " ".join(_RCL_LOCATION.sub("", str(exc)).split())
+    text = one_line(_RCL_LOCATION.sub("", str(exc)))
     return ConfigError(f"bad ROS arguments: {text.removeprefix('failed to initialize rcl: ')}")
 
 
