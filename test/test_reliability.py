@@ -260,11 +260,11 @@ def test_random_commands_are_rejected_or_clamped_counted_and_warned_about_rarely
         k_before = plant.k
         for command in batch:
             raw, counts = command.build(plant.k)
-            before = plant.received
+            before = plant.commands.received
             pub.publish(raw)
             sent += 1
             expected.update(counts)
-            spin_until(plant, ex, lambda: plant.received > before, timeout=30)
+            spin_until(plant, ex, lambda: plant.commands.received > before, timeout=30)
         assert np.isfinite(plant.x).all()
         spin_until(plant, ex, lambda: plant.k > k_before, timeout=30)  # still stepping
 

@@ -52,6 +52,7 @@ from std_msgs.msg import Float64MultiArray
 
 from ..core.arm import JOINT_NAMES
 from . import PLANT_RUNNING, announce_ready
+from .commands import CommandGate
 from ..protocol import (
     APPLIED_TOPIC, CLOCK_TOPIC, DIAGNOSTICS_TOPIC, JOINT_TOPIC, MODES, STATE_LABEL,
     STATE_TOPIC, TIP_LABEL, TIP_TOPIC, VOLTAGE_TOPIC,
@@ -143,11 +144,7 @@ class Plant(PiezoNode):
         self._wire_cmd = ArrayWire(",".join(model.ss.input_names), m)  # commands in, applied_voltages out
 
         self.faults = FaultCounter(self.get_logger())
-        self.received = 0
-        self.accepted = 0
-        self.last_command_step: int | None = None
-        self.clamped = 0
-        self.late = 0
+        self.commands = CommandGate(p.mode, self.limit, self.faults)
         self.overruns = 0
         self.watchdog_fired = False
         self.watchdog_trips = 0
@@ -262,29 +259,17 @@ class Plant(PiezoNode):
     def _on_command(self, data: bytes) -> None:
         """Check one serialized command and apply it (lockstep) or hold it (realtime)."""
         now = time.perf_counter()
-        self.received += 1
+        self.commands.received += 1
         checked = decode_checked(self._wire_cmd, data, self.faults, "command")
         if checked is None:
             return
         tag, u = checked
-        if not self.running or self.finished:
-            self.faults.report("rejected_unsolicited", f"command tagged step {tag} while no step is running")
+        u = self.commands.admit(tag, u, running=self.running and not self.finished, step=self.k,
+                                awaiting=self._awaiting)
+        if u is None:
             return
-        if self.params.mode == "realtime" and tag is not None and not 0 <= tag <= self.k:
-            self.faults.report("rejected_unsolicited", f"command tagged step {tag}, a step not published "
-                               f"(the last one is {self.k}): not applied")
-            return
-        if np.abs(u).max(initial=0.0) > self.limit:
-            self.clamped += 1
-            u = np.clip(u, -self.limit, self.limit)
         if self.params.mode == "lockstep":
-            if not self._awaiting or (tag is not None and tag != self.k):
-                self.faults.report("rejected_stale", f"command tagged step {tag} while waiting for step "
-                                   f"{self.k if self._awaiting else 'none'}: not applied")
-                return
             self._awaiting = False
-            self.accepted += 1
-            self.last_command_step = tag
             if tag is not None:
                 self.rtt_us.add((now - self._pub_times[tag % RING]) * 1e6)
             if self.n_steps is not None and self.k >= self.n_steps:
@@ -294,8 +279,6 @@ class Plant(PiezoNode):
             self._publish_step()
             return
         # realtime: hold the newest command
-        self.accepted += 1
-        self.last_command_step = tag
         self._u = u
         self._last_cmd_at = time.monotonic()
         if self.watchdog_fired:
@@ -305,8 +288,6 @@ class Plant(PiezoNode):
             t_pub = self._pub_times[tag % RING]
             if tag <= self.k and math.isfinite(t_pub):
                 self.rtt_us.add((now - t_pub) * 1e6)
-            if tag < self.k:
-                self.late += 1
 
     def _tick(self) -> None:
         """Realtime tick: step with the held command (zero when the watchdog fired), publish.
@@ -358,8 +339,9 @@ class Plant(PiezoNode):
         self._publish_diagnostics()
         self.finish(0, f"finished: {self.k} steps ({self.k * self.dt:g} s simulated) in {self.wall_s:.3f} s wall "
                        f"({self.k / max(self.wall_s, 1e-9):.0f} steps/s), "
-                       f"{self.accepted} commands accepted, {self.faults.total()} rejected, {self.clamped} clamped"
-                       + (f"; realtime: {self.late} late, overruns {self.overruns}, watchdog trips "
+                       f"{self.commands.accepted} commands accepted, {self.faults.total()} rejected, "
+                       f"{self.commands.clamped} clamped"
+                       + (f"; realtime: {self.commands.late} late, overruns {self.overruns}, watchdog trips "
                           f"{self.watchdog_trips}, on time (<= {ON_TIME_US:g} us) "
                           f"{100 * self.lateness_us.fraction_at_most(ON_TIME_US):.2f}%, period p50/p99/max "
                           f"{self.period_us.percentile(50):.0f}/{self.period_us.percentile(99):.0f}/"
@@ -373,12 +355,12 @@ class Plant(PiezoNode):
         values: dict[str, object] = {
             "mode": self.params.mode, "step": self.k, "sim_time_s": self.k * self.dt, "steps_total":
             self.n_steps if self.n_steps is not None else "unbounded", "overruns": self.overruns,
-            "commands_received": self.received, "commands_accepted": self.accepted,
+            "commands_received": self.commands.received, "commands_accepted": self.commands.accepted,
             "commands_rejected": self.faults.total(),
-            "commands_clamped": self.clamped, "commands_late": self.late,
+            "commands_clamped": self.commands.clamped, "commands_late": self.commands.late,
             "watchdog": "fired" if self.watchdog_fired else "ok", "watchdog_trips": self.watchdog_trips,
             "command_timeout_s": self.timeout,
-            "last_command_step": "none" if self.last_command_step is None else self.last_command_step,
+            "last_command_step": "none" if self.commands.last_step is None else self.commands.last_step,
             "input_path": self.inputs.path,
         }
         for kind in ("wrong_length", "nan", "inf", "stale", "unsolicited", "undecodable"):

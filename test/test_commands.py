@@ -1,0 +1,43 @@
+"""The plant's command gate (nodes/commands.py): the acceptance rules, step by step."""
+from __future__ import annotations
+
+import numpy as np
+import pytest
+
+pytest.importorskip("rclpy")
+
+from piezoarm_ros.nodes.commands import CommandGate  # noqa: E402
+
+
+class Faults:
+    def __init__(self) -> None:
+        self.kinds: list[str] = []
+
+    def report(self, kind: str, detail: str) -> None:
+        self.kinds.append(kind)
+
+
+def test_lockstep_accepts_only_the_awaited_step_and_clamps() -> None:
+    faults = Faults()
+    gate = CommandGate("lockstep", 100.0, faults)
+    u = np.array([50.0, -250.0])
+    assert gate.admit(3, u, running=False, step=3, awaiting=True) is None
+    assert gate.admit(2, u, running=True, step=3, awaiting=True) is None  # stale
+    assert gate.admit(3, u, running=True, step=3, awaiting=False) is None  # already answered
+    got = gate.admit(3, u, running=True, step=3, awaiting=True)
+    assert got.tolist() == [50.0, -100.0] and u.tolist() == [50.0, -250.0]
+    assert gate.admit(None, np.zeros(2), running=True, step=4, awaiting=True).tolist() == [0.0, 0.0]  # untagged
+    assert faults.kinds == ["rejected_unsolicited", "rejected_stale", "rejected_stale"]
+    assert (gate.accepted, gate.clamped, gate.last_step, gate.late) == (2, 3, None, 0)
+
+
+def test_realtime_holds_any_published_step_and_counts_late_ones() -> None:
+    faults = Faults()
+    gate = CommandGate("realtime", 100.0, faults)
+    u = np.ones(2)
+    assert gate.admit(8, u, running=True, step=7, awaiting=False) is None  # not published yet
+    assert gate.admit(-1, u, running=True, step=7, awaiting=False) is None
+    assert gate.admit(7, u, running=True, step=7, awaiting=False) is not None
+    assert gate.admit(5, u, running=True, step=7, awaiting=False) is not None
+    assert faults.kinds == ["rejected_unsolicited", "rejected_unsolicited"]
+    assert (gate.accepted, gate.late, gate.last_step) == (2, 1, 5)
