@@ -27,8 +27,8 @@ from piezoarm_ros.core.simulate import simulate_sampled
 
 rclpy = pytest.importorskip("rclpy")
 
-from piezoarm_ros.launch import SimResult, run_sim  # noqa: E402
-from piezoarm_ros.nodes.common import aligned, aligned_empty  # noqa: E402
+from piezoarm_ros.launch.sim import SimResult, run_sim  # noqa: E402
+from piezoarm_ros.ros.wire import aligned, aligned_empty  # noqa: E402
 
 NS = "/piezoarm"
 DATA = {f"{NS}/state": "X", f"{NS}/tip_state": "tip", f"{NS}/piezo_voltages": "U"}
@@ -104,6 +104,32 @@ def test_lockstep_equals_core(runs: dict[str, SimResult], model: Any, design: An
     assert_close(got["tip"], core.tip)
     assert_close(got["X"], core.X)
     assert_close(got["U"], core.U)
+
+
+@pytest.mark.parametrize("path", ["private", "public"])
+def test_lockstep_on_either_input_path_equals_core(path: str, runs: dict[str, SimResult], model: Any, design: Any,
+                                                   monkeypatch: pytest.MonkeyPatch, tmp_path: Path) -> None:
+    """The nodes' input path (rclpy's private rcl subscriptions and wait set, or the public
+    ``raw=True`` subscriptions on the executor, ``PIEZOARM_INPUT_PATH``) changes nothing: the
+    same bytes as the default run, the core's closed loop, and the plant reports the path it used."""
+    from piezoarm_ros.ros.inputs import INPUT_PATH_ENV
+
+    monkeypatch.setenv(INPUT_PATH_ENV, path)
+    duration = 0.5
+    result = run_sim(TESTBED, tmp_path / path, duration_s=duration, control=True, log=None, timeout_s=150)
+    core = simulate_sampled(model, design, duration=duration)
+    got = arrays(result.out)
+    assert_close(got["tip"], core.tip)
+    assert_close(got["U"], core.U)
+    steps = int(round(duration / model.arm.config.simulation.dt_s))
+    ours, default = payloads(result.out), payloads(runs["on_a"].out)
+    for topic in FOUR:
+        assert len(ours[topic]) == steps + 1
+        assert ours[topic] == default[topic][: steps + 1], topic
+    with BagReader(result.out) as reader:
+        reported = {kv.key: kv.value for m in reader.messages(["/diagnostics"])
+                    for s in reader.decode(m).status if s.name.endswith("plant") for kv in s.values}
+    assert reported["input_path"] == path
 
 
 def test_two_lockstep_runs_identical(runs: dict[str, SimResult]) -> None:
@@ -321,7 +347,9 @@ def test_plant_alone_publishes_its_topics(start_node: Any, ros_context: Any) -> 
 def test_controller_alone_answers_a_state(start_node: Any, ros_context: Any, model: Any, design: Any) -> None:
     from std_msgs.msg import Float64MultiArray
 
-    from piezoarm_ros.nodes.common import STATE_LABEL, as_doubles, float_array, set_step, step_of, stream_qos
+    from piezoarm_ros.protocol import STATE_LABEL, step_of
+    from piezoarm_ros.ros.qos import stream_qos
+    from piezoarm_ros.ros.wire import as_doubles, float_array, set_step
 
     start_node("controller", config=str(TESTBED))
     probe = _graph_node(ros_context)
@@ -382,7 +410,9 @@ def test_plant_rejects_bad_commands_and_keeps_stepping(ros_context: Any) -> None
     from rclpy.parameter import Parameter
     from std_msgs.msg import Float64MultiArray
 
-    from piezoarm_ros.nodes.common import float_array, set_step, step_of, stream_qos
+    from piezoarm_ros.protocol import step_of
+    from piezoarm_ros.ros.qos import stream_qos
+    from piezoarm_ros.ros.wire import float_array, set_step
     from piezoarm_ros.nodes.plant import Plant
 
     plant = Plant(context=ros_context, parameter_overrides=[
@@ -404,7 +434,7 @@ def test_plant_rejects_bad_commands_and_keeps_stepping(ros_context: Any) -> None
         pub.publish(command([5000.0, -5000.0, 0.0, 1.0, 2.0], k))
 
     fake.create_subscription(Float64MultiArray, f"{NS}/state", answer, stream_qos("lockstep"))
-    from piezoarm_ros.nodes.common import make_executor
+    from piezoarm_ros.ros.spin import make_executor
 
     ex = make_executor(ros_context)
     ex.add_node(plant)
@@ -427,7 +457,8 @@ def test_lockstep_plant_gives_up_on_a_silent_controller(ros_context: Any) -> Non
     from rclpy.parameter import Parameter
     from std_msgs.msg import Float64MultiArray
 
-    from piezoarm_ros.nodes.common import make_executor, stream_qos
+    from piezoarm_ros.ros.qos import stream_qos
+    from piezoarm_ros.ros.spin import make_executor
     from piezoarm_ros.nodes.plant import Plant
 
     plant = Plant(context=ros_context, parameter_overrides=[
@@ -462,7 +493,8 @@ def test_control_enabled_changes_at_run_time(ros_context: Any, model: Any) -> No
     from rclpy.serialization import deserialize_message, serialize_message
     from std_msgs.msg import Float64MultiArray
 
-    from piezoarm_ros.nodes.common import STATE_LABEL, as_doubles, float_array, set_step
+    from piezoarm_ros.protocol import STATE_LABEL
+    from piezoarm_ros.ros.wire import as_doubles, float_array, set_step
 
     state = float_array(STATE_LABEL, model.n_states)
     state.data = as_doubles(model.arm.initial_state())

@@ -1,96 +1,68 @@
 """``plant``: the testbed model stepped exactly (Eq. 8, zero-order hold) every ``dt``.
 
-Topics (namespace ``/piezoarm`` by default; ``-r __ns:=/other`` moves them):
+Topics (namespace ``/piezoarm`` by default, ``-r __ns:=/other`` moves them), Float64MultiArray
+unless said:
 
-====================  =============================  =================================================
-``state``             std_msgs/Float64MultiArray     ``X_k = [q, q̇]`` (2n values, m, rad, m/s, rad/s);
-                                                     ``dim[0] = ("X=[q,qdot]", 2n, 2n)``, the entries in
-                                                     the order of ``model.arm.state_labels()``
-``tip_state``         std_msgs/Float64MultiArray     end-effector (node 11) ``[x, y, theta, vx, vy,
-                                                     omega]``, world frame, absolute, SI;
-                                                     ``dim[0] = ("x,y,theta,vx,vy,omega", 6, 6)``
-``joint_states``      sensor_msgs/JointState         ``shoulder, elbow, wrist``: position = configured
-                                                     angle + elastic rotation across the joint (rad),
-                                                     velocity (rad/s), effort = the joint spring's
-                                                     moment (N·m); ``header.stamp`` = simulation time,
-                                                     ``frame_id = "world"`` (the planar frame the
-                                                     shoulder angle is measured in)
-``/clock``            rosgraph_msgs/Clock            simulation time ``k dt``
-``/diagnostics``      diagnostic_msgs/DiagnosticArray about every ``diagnostics_period_s`` of wall time
-``applied_voltages``  std_msgs/Float64MultiArray     realtime only: the voltages the plant applied
-                                                     over step ``k`` (V, one per patch), tagged
-                                                     ``step=k``: ``X_{k+1} = Φ X_k + Γ0 u_k`` with
-                                                     this ``u_k`` (the held command, clamped; zeros
-                                                     while the watchdog has fired). ``N`` messages in a
-                                                     run of ``N`` steps (``k = 0..N-1``)
-``piezo_voltages``    std_msgs/Float64MultiArray     subscribed: one voltage per patch (V), in the
-                                                     order of ``piezo.elements``
-====================  =============================  =================================================
+- ``state``: ``X_k = [q, q̇]`` (2n values; m, rad, m/s, rad/s) in the order of
+  ``model.arm.state_labels()``; ``tip_state``: node 11 ``[x, y, θ, vx, vy, ω]``, world frame,
+  absolute, SI;
+- ``joint_states`` (sensor_msgs/JointState): shoulder, elbow, wrist; position = configured angle
+  + elastic rotation across the joint (rad), velocity (rad/s), effort = the joint spring's moment
+  (N·m); stamp = simulation time, ``frame_id = "world"``;
+- ``/clock``: simulation time ``k dt``; ``/diagnostics`` every ``diagnostics_period_s`` (wall);
+- ``applied_voltages`` (realtime only): the ``u_k`` of ``X_{k+1} = Φ X_k + Γ0 u_k`` (V, one per
+  patch, clamped; zeros while the watchdog has fired), tagged ``step=k``, ``k = 0..N-1``;
+- subscribed, ``piezo_voltages``: one voltage per patch (V) in the order of ``piezo.elements``.
 
 The Float64MultiArray topics carry the step tag ``dim[1] = ("step=0000000042", 1, 1)``
-(:mod:`piezoarm_ros.nodes.common`). Messages go out and come in as CDR bytes of fixed layouts
-(``common.ArrayWire`` and friends), identical to what rclpy would serialize.
+(:mod:`piezoarm_ros.protocol`), as CDR bytes of fixed layouts (:mod:`piezoarm_ros.ros.wire`).
 
-Commands: a wrong length, NaN or infinity, bytes that are no Float64MultiArray, a step tag the
-plant has not published (realtime: negative or ahead of the last published step; lockstep: any
-other than the step waited for) are rejected, counted by kind (``rejected_<kind>`` in
-``/diagnostics``) and warned about (at most once a second per kind, naming it); values beyond
-``controller.voltage_limit_v`` are clamped and counted. ``commands_received`` in ``/diagnostics``
-is always ``commands_accepted + commands_rejected``.
+**lockstep** (default): after the controller (and, with ``wait_for_recorder``, a recorder on
+every topic) has matched for ``settle_s``, for ``k = 0..N`` (``N = round(duration_s / dt)``):
+publish ``X_k``, wait for the one command tagged ``step=k``, and (``k < N``) step
+``X_{k+1} = Φ X_k + Γ0 u_k``: the ``X``, ``U`` and ``tip`` of
+:func:`~piezoarm_ros.core.simulate.simulate_sampled`, ``N + 1`` messages per topic. A command
+tagged with another step (stale, repeated, a second controller) is rejected and counted, so no
+step is lost, doubled or answered twice; no answer within ``command_timeout_s`` ends the run
+(exit 1).
 
-**lockstep** (default). Before step 0 the plant waits until the controller subscribes to
-``state`` and publishes on ``piezo_voltages`` (and, with ``wait_for_recorder``, until a recorder
-subscribes to every topic), for ``settle_s`` more. Then, for ``k = 0, 1, ..., N``
-(``N = round(duration_s / dt)``): publish ``X_k`` on ``state``, ``tip_state``, ``joint_states``
-and ``/clock`` (sim time ``k dt``), wait for the one command tagged ``step=k``, and (for
-``k < N``) step ``X_{k+1} = Φ X_k + Γ0 u_k``. So a run holds ``N + 1`` messages on each of the
-four topics, states and commands for ``k = 0..N``, exactly the ``X``, ``U`` and ``tip`` of
-:func:`piezoarm_ros.core.simulate.simulate_sampled`. Strict alternation over RELIABLE KEEP_ALL
-QoS means one command in flight at a time; the tag makes it checkable: a command tagged with
-another step (a stale or repeated answer, a second controller) is rejected and counted, never
-applied, so no step is lost, doubled or answered twice. If no answer comes within
-``command_timeout_s`` the plant gives up with a message naming the step (exit 1).
+**realtime**: ticks at ``t0 + (j + 1) dt`` (wall; a late tick is not skipped), each stepping with
+the newest command held; an answer older than the last published step counts as late. No
+command for ``command_timeout_s`` while the plant was listening fires the watchdog: zero volts
+(``applied_voltages`` shows them) until commands come back.
 
-**realtime**. Ticks on a fixed wall-clock schedule ``t0 + (j + 1) dt`` (the spin loop sleeps
-until ``busy_wait_s`` before a tick, then waits actively; a late tick is not skipped, the
-schedule catches up). At tick ``j`` the plant steps with the newest command it holds and
-publishes ``X_j``. When the controller answers every state before the next tick this is the
-lockstep run; an answer that arrives when a newer state is out (its tag is older than the last
-published step) is counted late. Watchdog: no command for ``command_timeout_s`` while the plant
-was listening (the ticks of a plant catching up after a stall of its own do not count: it has
-not read what is waiting) -> zero volts and WARN in ``/diagnostics`` until commands come back;
-``applied_voltages`` shows the voltages applied at every step. ``/diagnostics`` carries the tick
-timing (lateness, period) and the round trip plant -> controller -> plant (from the step tags).
-In lockstep ``applied_voltages`` is not published: the voltages applied at step ``k`` are the
-command tagged ``step=k``, clamped.
-
-``/diagnostics`` also reports, per published topic, how many messages went out
-(``published <topic>``), so a bag's counts can be checked against them, the step of the last
-command accepted (``last_command_step``) and the watchdog's state.
+Commands with a wrong length, NaN/infinity, undecodable bytes or a step not published are
+rejected, counted by kind (``rejected_<kind>`` in ``/diagnostics``) and warned about (at most once
+a second per kind); values beyond ``controller.voltage_limit_v`` are clamped and counted.
+``/diagnostics`` also gives the published count per topic (to check a bag against), the last
+accepted command's step, the watchdog, the tick timing and the round trip.
 """
 from __future__ import annotations
 
 import math
 import time
 from dataclasses import dataclass
+from typing import Any
 
 import numpy as np
 from diagnostic_msgs.msg import DiagnosticArray, DiagnosticStatus
-from rclpy.context import Context
-from rclpy.parameter import Parameter
 from rosgraph_msgs.msg import Clock
 from sensor_msgs.msg import JointState
 from std_msgs.msg import Float64MultiArray
 
 from ..core.arm import JOINT_NAMES
-from ..errors import MessageError
-from . import PLANT_RUNNING
-from .common import (
-    APPLIED_TOPIC, CLOCK_TOPIC, DEFAULT_NAMESPACE, DIAGNOSTICS_QOS, DIAGNOSTICS_TOPIC, JOINT_TOPIC, MODES,
-    STATE_LABEL, STATE_TOPIC, TIP_LABEL, TIP_TOPIC, VOLTAGE_TOPIC, ArrayWire, ClockWire, FaultCounter, Histogram,
-    JointStateWire, PiezoNode, aligned, aligned_empty, check_vector, declare_params, diagnostic_status, load_model,
-    param, run_node, set_timer_slack, stamp, stream_qos,
+from . import PLANT_RUNNING, announce_ready
+from .commands import CommandGate
+from ..protocol import (
+    APPLIED_TOPIC, CLOCK_TOPIC, DIAGNOSTICS_TOPIC, JOINT_TOPIC, MODES, STATE_LABEL,
+    STATE_TOPIC, TIP_LABEL, TIP_TOPIC, VOLTAGE_TOPIC,
 )
+from ..ros.diagnostics import FaultCounter, Histogram, diagnostic_status
+from ..ros.libc import set_timer_slack
+from ..ros.params import load_model, param
+from ..ros.qos import DIAGNOSTICS_QOS, stream_qos
+from ..ros.spin import PiezoNode, run_node
+from ..ros.wire import ArrayWire, ClockWire, JointStateWire, aligned, aligned_empty, decode_checked, stamp
 
 DEFAULT_TIMEOUT_S = {"lockstep": 5.0, "realtime": 0.05}
 ON_TIME_US = 500.0
@@ -125,10 +97,12 @@ class PlantParams:
 class Plant(PiezoNode):
     """The simulated testbed (see the module docstring for topics and protocol)."""
 
-    def __init__(self, *, context: Context | None = None, namespace: str = DEFAULT_NAMESPACE,
-                 parameter_overrides: list[Parameter] | None = None) -> None:
-        super().__init__("plant", namespace=namespace, context=context, parameter_overrides=parameter_overrides)
-        p = self.params = declare_params(self, PlantParams)
+    Params = PlantParams
+
+    def __init__(self, **kwargs: Any) -> None:
+        """``kwargs``: rclpy Node's (``context``, ``namespace``, ``parameter_overrides``)."""
+        super().__init__("plant", **kwargs)
+        p = self.params
         cfg, model = load_model(p.config)
         self.model = model
         self.dt = cfg.simulation.dt_s
@@ -162,7 +136,7 @@ class Plant(PiezoNode):
             Float64MultiArray, VOLTAGE_TOPIC, self._on_command,
             stream_qos(p.mode, depth=p.qos_depth, subscriber_newest=p.mode == "realtime"))
         self._voltage_topic = self._sub_cmd.topic_name
-        # messages go out and come in as CDR bytes of fixed layouts (common.ArrayWire)
+        # messages go out and come in as CDR bytes of fixed layouts (ros.wire.ArrayWire)
         self._wire_state = ArrayWire(STATE_LABEL, n)
         self._wire_tip = ArrayWire(TIP_LABEL, 6)
         self._wire_joint = JointStateWire(JOINT_NAMES, JOINT_FRAME)
@@ -170,11 +144,7 @@ class Plant(PiezoNode):
         self._wire_cmd = ArrayWire(",".join(model.ss.input_names), m)  # commands in, applied_voltages out
 
         self.faults = FaultCounter(self.get_logger())
-        self.received = 0
-        self.accepted = 0
-        self.last_command_step: int | None = None
-        self.clamped = 0
-        self.late = 0
+        self.commands = CommandGate(p.mode, self.limit, self.faults)
         self.overruns = 0
         self.watchdog_fired = False
         self.watchdog_trips = 0
@@ -236,6 +206,7 @@ class Plant(PiezoNode):
         self._run_started = time.perf_counter()
         self._last_cmd_at = time.monotonic()
         self.get_logger().info(PLANT_RUNNING)
+        announce_ready()
         if self.params.mode == "lockstep":
             self._publish_step()
         else:
@@ -288,36 +259,17 @@ class Plant(PiezoNode):
     def _on_command(self, data: bytes) -> None:
         """Check one serialized command and apply it (lockstep) or hold it (realtime)."""
         now = time.perf_counter()
-        self.received += 1
-        try:
-            tag, u = self._wire_cmd.decode(data)
-        except MessageError as exc:
-            self.faults.report("rejected_undecodable", f"command rejected: {exc}")
+        self.commands.received += 1
+        checked = decode_checked(self._wire_cmd, data, self.faults, "command")
+        if checked is None:
             return
-        fault = check_vector(u, self.model.n_patches)
-        if fault is not None:
-            detail = {"wrong_length": f"{u.size} values, expected {self.model.n_patches} (one per patch)",
-                      "nan": "NaN in the voltages", "inf": "infinite voltage"}[fault]
-            self.faults.report(f"rejected_{fault}", f"command rejected: {detail}")
+        tag, u = checked
+        u = self.commands.admit(tag, u, running=self.running and not self.finished, step=self.k,
+                                awaiting=self._awaiting)
+        if u is None:
             return
-        if not self.running or self.finished:
-            self.faults.report("rejected_unsolicited", f"command tagged step {tag} while no step is running")
-            return
-        if self.params.mode == "realtime" and tag is not None and not 0 <= tag <= self.k:
-            self.faults.report("rejected_unsolicited", f"command tagged step {tag}, a step not published "
-                               f"(the last one is {self.k}): not applied")
-            return
-        if np.abs(u).max(initial=0.0) > self.limit:
-            self.clamped += 1
-            u = np.clip(u, -self.limit, self.limit)
         if self.params.mode == "lockstep":
-            if not self._awaiting or (tag is not None and tag != self.k):
-                self.faults.report("rejected_stale", f"command tagged step {tag} while waiting for step "
-                                   f"{self.k if self._awaiting else 'none'}: not applied")
-                return
             self._awaiting = False
-            self.accepted += 1
-            self.last_command_step = tag
             if tag is not None:
                 self.rtt_us.add((now - self._pub_times[tag % RING]) * 1e6)
             if self.n_steps is not None and self.k >= self.n_steps:
@@ -327,8 +279,6 @@ class Plant(PiezoNode):
             self._publish_step()
             return
         # realtime: hold the newest command
-        self.accepted += 1
-        self.last_command_step = tag
         self._u = u
         self._last_cmd_at = time.monotonic()
         if self.watchdog_fired:
@@ -338,8 +288,6 @@ class Plant(PiezoNode):
             t_pub = self._pub_times[tag % RING]
             if tag <= self.k and math.isfinite(t_pub):
                 self.rtt_us.add((now - t_pub) * 1e6)
-            if tag < self.k:
-                self.late += 1
 
     def _tick(self) -> None:
         """Realtime tick: step with the held command (zero when the watchdog fired), publish.
@@ -391,8 +339,9 @@ class Plant(PiezoNode):
         self._publish_diagnostics()
         self.finish(0, f"finished: {self.k} steps ({self.k * self.dt:g} s simulated) in {self.wall_s:.3f} s wall "
                        f"({self.k / max(self.wall_s, 1e-9):.0f} steps/s), "
-                       f"{self.accepted} commands accepted, {self.faults.total()} rejected, {self.clamped} clamped"
-                       + (f"; realtime: {self.late} late, overruns {self.overruns}, watchdog trips "
+                       f"{self.commands.accepted} commands accepted, {self.faults.total()} rejected, "
+                       f"{self.commands.clamped} clamped"
+                       + (f"; realtime: {self.commands.late} late, overruns {self.overruns}, watchdog trips "
                           f"{self.watchdog_trips}, on time (<= {ON_TIME_US:g} us) "
                           f"{100 * self.lateness_us.fraction_at_most(ON_TIME_US):.2f}%, period p50/p99/max "
                           f"{self.period_us.percentile(50):.0f}/{self.period_us.percentile(99):.0f}/"
@@ -406,12 +355,13 @@ class Plant(PiezoNode):
         values: dict[str, object] = {
             "mode": self.params.mode, "step": self.k, "sim_time_s": self.k * self.dt, "steps_total":
             self.n_steps if self.n_steps is not None else "unbounded", "overruns": self.overruns,
-            "commands_received": self.received, "commands_accepted": self.accepted,
+            "commands_received": self.commands.received, "commands_accepted": self.commands.accepted,
             "commands_rejected": self.faults.total(),
-            "commands_clamped": self.clamped, "commands_late": self.late,
+            "commands_clamped": self.commands.clamped, "commands_late": self.commands.late,
             "watchdog": "fired" if self.watchdog_fired else "ok", "watchdog_trips": self.watchdog_trips,
             "command_timeout_s": self.timeout,
-            "last_command_step": "none" if self.last_command_step is None else self.last_command_step,
+            "last_command_step": "none" if self.commands.last_step is None else self.commands.last_step,
+            "input_path": self.inputs.path,
         }
         for kind in ("wrong_length", "nan", "inf", "stale", "unsolicited", "undecodable"):
             values[f"rejected_{kind}"] = self.faults.counts.get(f"rejected_{kind}", 0)
