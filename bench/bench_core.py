@@ -65,7 +65,7 @@ def main() -> None:
         for _ in range(n_steps):
             x = phi @ x
 
-    unlimited = replace(cfg, **{"controller.voltage_limit_v": 1e12})
+    unlimited = replace(cfg, **{"actuators.patches.voltage_limit_v": 1e12})
     design_free = design_lqr(model, unlimited.controller)
     saturated = float(np.mean(np.abs(simulate_sampled(model, design, duration=n_steps * dt).U) >= design.voltage_limit))
     loops = {

@@ -51,5 +51,7 @@ class NodeFailure(PiezoarmError):
 
 def one_line(exc: BaseException | str) -> str:
     """An exception's text (or any text) on one line, runs of whitespace as one space: the form
-    every error message quoting another library's error uses."""
-    return " ".join(str(exc).split())
+    every error message quoting another library's error uses; an exception without text gives
+    its class name."""
+    text = " ".join(str(exc).split())
+    return text or (type(exc).__name__ if isinstance(exc, BaseException) else "")

@@ -39,7 +39,7 @@ def test_simulate_prints_controlled_and_uncontrolled_summary():
 
 def test_schema_lists_keys():
     r = piezoarm("schema")
-    assert r.returncode == 0 and "controller.voltage_limit_v: a number > 0" in r.stdout
+    assert r.returncode == 0 and "actuators.patches.voltage_limit_v: a number > 0" in r.stdout
 
 
 def _write(tmp_path, changes):

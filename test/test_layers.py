@@ -2,7 +2,8 @@
 
 Layers, bottom to top (each a folder, or the one module ``bag``):
 ``core`` -> ``bag`` -> ``analysis`` -> ``ros`` -> ``nodes`` -> ``launch`` -> ``cli``.
-``errors`` and ``protocol`` (names and the step tag) sit below all of them. A module may import
+``errors``, ``protocol`` (names and the step tag) and ``safe_yaml`` (bounded YAML reading) sit
+below all of them, in that order. A module may import
 its own layer and the layers below; ``core``, ``bag`` and ``analysis`` import no ROS at all.
 """
 from __future__ import annotations
@@ -14,7 +15,8 @@ import pytest
 
 PACKAGE = Path(__file__).resolve().parents[1] / "piezoarm_ros"
 LAYERS = ("core", "bag", "analysis", "ros", "nodes", "launch", "cli")
-BASE = ("errors", "protocol")
+BASE = ("errors", "protocol", "safe_yaml")
+"""Modules below every layer, bottom first: each may import the ones before it."""
 ROS_MODULES = ("rclpy", "rcl_interfaces", "std_msgs", "sensor_msgs", "rosgraph_msgs", "diagnostic_msgs",
                "builtin_interfaces")
 """The ROS client library and message packages (``ament_index_python``, a pure-Python lookup of
@@ -61,7 +63,8 @@ def _layer(dotted: str) -> str | None:
 
 
 def _rank(layer: str) -> int:
-    return -1 if layer in BASE else LAYERS.index(layer)
+    """Base modules in their own order below every layer (``errors`` lowest), then the layers."""
+    return BASE.index(layer) - len(BASE) if layer in BASE else LAYERS.index(layer)
 
 
 def test_every_module_belongs_to_a_layer() -> None:

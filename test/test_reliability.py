@@ -57,7 +57,7 @@ NS = "/piezoarm"
 CFG = load_config(TESTBED)
 MODEL = build_model(CFG)
 M, N_STATES = MODEL.n_patches, MODEL.n_states
-LIMIT = CFG.controller.voltage_limit_v
+LIMIT = CFG.actuators.patches.voltage_limit_v
 CMD_LABEL = ",".join(MODEL.ss.input_names)
 DATA_TOPICS = ("state", "tip_state", "joint_states")
 

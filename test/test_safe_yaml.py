@@ -10,7 +10,7 @@ from pathlib import Path
 import pytest
 import yaml
 
-from piezoarm_ros.core.safe_yaml import MAX_BYTES, excerpt, load_yaml_file, load_yaml_text
+from piezoarm_ros.safe_yaml import MAX_BYTES, excerpt, load_yaml_file, load_yaml_text
 from piezoarm_ros.errors import ConfigError
 
 ROOT = Path(__file__).resolve().parents[1]
@@ -77,7 +77,7 @@ def test_alias_bomb_is_refused_quickly_in_bounded_memory(tmp_path):
     code = textwrap.dedent(f"""
         import resource, sys
         resource.setrlimit(resource.RLIMIT_AS, (1 << 30, 1 << 30))
-        from piezoarm_ros.core.safe_yaml import load_yaml_file
+        from piezoarm_ros.safe_yaml import load_yaml_file
         from piezoarm_ros.errors import ConfigError
         try:
             load_yaml_file({str(path)!r})
@@ -128,7 +128,7 @@ def test_large_file_is_refused_before_parsing_and_message_is_short(tmp_path):
 def test_missing_directory_and_binary_files_give_one_line(tmp_path):
     with pytest.raises(ConfigError, match="no such file"):
         load_yaml_file(tmp_path / "nope.yaml")
-    with pytest.raises(ConfigError, match="is a directory"):
+    with pytest.raises(ConfigError, match="cannot read the file: it is a directory"):
         load_yaml_file(tmp_path)
     (tmp_path / "bin.yaml").write_bytes(b"a: \xff\xfe\n")
     with pytest.raises(ConfigError, match="not UTF-8"):

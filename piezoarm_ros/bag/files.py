@@ -25,7 +25,9 @@ from mcap.summary import Summary
 from piezoarm_ros.errors import BagError
 
 from .metadata import bag_member, metadata_file_names, read_metadata
-from .records import METADATA_FILE, PROFILE, one_line
+from piezoarm_ros.errors import one_line
+
+from .records import METADATA_FILE, PROFILE
 
 MAGIC = b"\x89MCAP0\r\n"
 _FOOTER_SIZE = 1 + 8 + 8 + 8 + 4  # opcode, record length, summary_start, summary_offset_start, crc

@@ -18,7 +18,8 @@ from typing import Any
 
 import yaml
 
-from piezoarm_ros.errors import BagError
+from piezoarm_ros.errors import BagError, ConfigError, one_line
+from piezoarm_ros.safe_yaml import load_yaml_text
 
 from .records import (
     MESSAGE_ENCODING,
@@ -27,7 +28,6 @@ from .records import (
     ROS_DISTRO,
     STORAGE_IDENTIFIER,
     TopicRecord,
-    one_line,
 )
 
 MAX_YAML_BYTES = 4 * 1024 * 1024
@@ -77,45 +77,6 @@ def qos_yaml(profiles: list[dict[str, Any]]) -> str:
     return dump_yaml(profiles).rstrip("\n")
 
 
-class _UntrustedLoader(yaml.SafeLoader):
-    """A safe loader that also refuses aliases, duplicate keys and deep nesting."""
-
-    def __init__(self, stream: str) -> None:
-        super().__init__(stream)
-        self._depth = 0
-
-    def compose_node(self, parent: Any, index: Any) -> Any:
-        if self.check_event(yaml.AliasEvent):
-            event = self.peek_event()
-            raise yaml.YAMLError(f"alias *{event.anchor} at line {event.start_mark.line + 1}: "
-                                 "anchors and aliases are not allowed")
-        event = self.peek_event()
-        if getattr(event, "anchor", None):
-            raise yaml.YAMLError(f"anchor &{event.anchor} at line {event.start_mark.line + 1}: "
-                                 "anchors and aliases are not allowed")
-        self._depth += 1
-        try:
-            if self._depth > MAX_YAML_DEPTH:
-                raise yaml.YAMLError(f"nesting deeper than {MAX_YAML_DEPTH} levels at line "
-                                     f"{event.start_mark.line + 1}")
-            return super().compose_node(parent, index)
-        finally:
-            self._depth -= 1
-
-    def construct_mapping(self, node: Any, deep: bool = False) -> dict[Any, Any]:
-        seen: set[Any] = set()
-        for key_node, _ in node.value:
-            key = self.construct_object(key_node, deep=True)
-            if isinstance(key, (dict, list)):
-                raise yaml.YAMLError(f"a mapping key at line {key_node.start_mark.line + 1} "
-                                     "is not a scalar")
-            if key in seen:
-                raise yaml.YAMLError(f"duplicate key {str(key)[:80]!r} at line "
-                                     f"{key_node.start_mark.line + 1}")
-            seen.add(key)
-        return super().construct_mapping(node, deep)
-
-
 def load_yaml(text: str, source: str, what: str = "not a rosbag2 metadata file") -> Any:
     """Parse one untrusted YAML document (bag metadata) into plain data.
 
@@ -143,9 +104,9 @@ def load_yaml(text: str, source: str, what: str = "not a rosbag2 metadata file")
         raise BagError(f"{source}: {len(text)} bytes of YAML, more than the "
                        f"{MAX_YAML_BYTES} allowed for bag metadata")
     try:
-        return yaml.load(text, Loader=_UntrustedLoader)  # noqa: S506 (a SafeLoader subclass)
-    except (yaml.YAMLError, RecursionError) as exc:
-        raise BagError(f"{source}: {what} ({one_line(exc)[:200]})") from exc
+        return load_yaml_text(text, max_depth=MAX_YAML_DEPTH, max_aliases=0, max_bytes=MAX_YAML_BYTES)
+    except ConfigError as exc:
+        raise BagError(f"{source}: {what} ({one_line(exc)[:200]})") from None
 
 
 def bag_metadata(

@@ -14,7 +14,7 @@ from mcap.reader import SeekingReader
 from mcap.records import Channel, Message, Metadata, Schema
 from mcap_ros2.decoder import DecoderFactory
 
-from piezoarm_ros.errors import BagError
+from piezoarm_ros.errors import BagError, one_line
 
 from .files import MCAP_ERRORS, Salvage, locate_mcap, open_index, read_header
 from .metadata import check_custom_data, load_yaml
@@ -27,7 +27,6 @@ from .records import (
     BagMessage,
     TopicInfo,
     TopicRecord,
-    one_line,
 )
 
 

@@ -39,11 +39,6 @@ Reliability = Literal["reliable", "best_effort"]
 Durability = Literal["volatile", "transient_local"]
 
 
-def one_line(exc: BaseException) -> str:
-    """The text of an exception on one line (YAML errors span several), or its class name."""
-    return " ".join(str(exc).split()) or type(exc).__name__
-
-
 @dataclass(frozen=True)
 class QosProfile:
     """The QoS policies a topic was offered with, as stored in a bag.

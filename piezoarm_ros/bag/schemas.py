@@ -31,7 +31,7 @@ from typing import NamedTuple
 
 from piezoarm_ros.errors import BagError
 
-from .records import one_line
+from piezoarm_ros.errors import one_line
 
 DELIMITER = "=" * 80
 """The line between the definitions of a schema, as rosbag2 writes it."""

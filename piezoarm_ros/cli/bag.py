@@ -11,6 +11,7 @@ import argparse
 import datetime as dt
 
 from ..bag import BagReader, recover
+from ..bag.check import check_bag
 
 
 def register(sub: argparse._SubParsersAction) -> None:
@@ -41,8 +42,6 @@ def info_text(path: str) -> str:
             f"End:               {_stamp(reader.end_ns)}",
             f"Messages:          {reader.message_count}",
         ]
-        if reader.truncated:
-            lines.append("Note:              the file has no summary (a killed recorder?): run `piezoarm bag recover`")
         first = True
         for topic, t in sorted(reader.topics.items()):
             head = "Topic information: " if first else " " * 19
@@ -53,8 +52,16 @@ def info_text(path: str) -> str:
 
 
 def cmd_info(args: argparse.Namespace) -> int:
+    """Print the bag's information, then its check: every chunk's CRC, the summary's and
+    ``metadata.yaml``'s counts against the file; exit 1 when a problem is found."""
+    result = check_bag(args.bag)
     print(info_text(args.bag))
-    return 0
+    for note in result.notes:
+        print(f"Note:              {note}")
+    for problem in result.problems:
+        print(f"Problem:           {problem}")
+    print("Check:             OK" if result.ok else f"Check:             {len(result.problems)} problem(s)")
+    return 0 if result.ok else 1
 
 
 def cmd_recover(args: argparse.Namespace) -> int:

@@ -13,7 +13,8 @@ import numpy as np
 
 from ..core.arm import link_mass
 from ..core.config import load_config, schema_text
-from ..core.lqr import closed_loop_matrix, damping_ratios, design_lqr
+from ..core.lqr import check_sampled_loop, closed_loop_matrix, damping_ratios, design_lqr
+from ..errors import DesignError
 from ..core.model import Model, build_model
 from ..core.simulate import simulate_continuous, simulate_sampled, summarize, summary_table
 
@@ -76,19 +77,28 @@ def cmd_modes(args: argparse.Namespace) -> int:
 
 def cmd_simulate(args: argparse.Namespace) -> int:
     model = build_model(load_config(args.config))
-    design = design_lqr(model)
     unc = simulate_sampled(model, None, duration=args.duration)
-    ctl = simulate_sampled(model, design, duration=args.duration)
-    runs = [summarize(unc), summarize(ctl)]
+    runs = [summarize(unc)]
+    if args.continuous:
+        # the paper's continuous loop (Eq. 9) may be kept where its sampled loop is refused
+        design = design_lqr(model, sampled=False)
+        try:
+            check_sampled_loop(model, design)
+            runs.append(summarize(simulate_sampled(model, design, duration=args.duration)))
+        except DesignError as exc:
+            print(f"sampled loop not run: {exc}")
+    else:
+        design = design_lqr(model)
+        runs.append(summarize(simulate_sampled(model, design, duration=args.duration)))
     if args.continuous:
         runs.append(summarize(simulate_continuous(model, design, duration=args.duration)))
     if args.json:
         print(json.dumps([s.as_dict() for s in runs], indent=2))
         return 0
-    freq, zeta = damping_ratios(np.linalg.eigvals(closed_loop_matrix(model.ss.A, model.ss.B, design.K)))
+    freq, zeta = damping_ratios(np.linalg.eigvals(closed_loop_matrix(model.ss.A, model.ss_with_torques.B[:, design.input_columns], design.K)))
     c = model.config.controller
     print(f"LQR: {c.order} order, {c.design}, weights {c.weights} (q = {c.state_weight:g}, "
-          f"r = {c.input_weight_per_v2:g} 1/V^2, modes = {c.modes}), designed in {design.seconds * 1e3:.1f} ms, "
+          f"R = {design.input_weights}, modes = {c.modes}), designed in {design.seconds * 1e3:.1f} ms, "
           f"relative Riccati residual {design.residual:.1e}, voltage limit {design.voltage_limit:g} V")
     print("closed-loop damping of the first modes: " + ", ".join(
         f"{fr:.4g} Hz: {100 * z:.3g}%" for fr, z in list(zip(freq, zeta))[:6]))

@@ -71,8 +71,8 @@ def demo_one(config: str, out: Path, duration: float | None) -> dict:
     c = cfg.controller
     print(f"== {config}: first modes {', '.join(f'{x:.4g}' for x in f[:4])} Hz; c_p = "
           f"{model.arm.composite.c_p:.3e} N m/V")
-    print(f"   LQR {c.order}/{c.design}, weights {c.weights} (r = {c.input_weight_per_v2:g} 1/V^2, modes {c.modes}), "
-          f"limit {c.voltage_limit_v:g} V; {len(runs[1].t)} steps recorded per topic; ROS run "
+    print(f"   LQR {c.order}/{c.design}, weights {c.weights} (R {design.input_weights}, modes {c.modes}), "
+          f"limit {design.voltage_limit:g} V; {len(runs[1].t)} steps recorded per topic; ROS run "
           f"{ctl.wall_s:.1f} s wall")
     print(report_text(report, runs, [(0.0, float("inf"))]).split("\n\n", 1)[1])
     print(f"   recorded tip states vs the core's own sampled closed loop: {err:.1e} relative (max)")

@@ -13,10 +13,9 @@ import os
 from dataclasses import dataclass, field
 from typing import Any
 
-import yaml
-
 from ..errors import ConfigError
-from .schema import _allowed, _build, _check_scalar, _describe, _f, _Loader, to_dict  # noqa: F401
+from ..safe_yaml import load_yaml_file
+from .schema import _build, _f, schema_depth, to_dict
 from .schema import schema_text as _schema_text
 
 PAPER_ELEMENTS = range(1, 11)  # the paper's element numbers: 1-5 forearm, 6-10 up-arm
@@ -209,20 +208,12 @@ def config_from_dict(data: Any, source: str = "<memory>") -> Config:
 
 
 def load_config(path: str | os.PathLike) -> Config:
-    """Read and validate a YAML configuration file; one-line :class:`ConfigError` if it is bad."""
+    """Read and validate a YAML configuration file; one-line :class:`ConfigError` if it is bad.
+
+    The file is read as untrusted input (:mod:`piezoarm_ros.safe_yaml`): at most 1 MiB, nested
+    no deeper than the schema, no duplicate keys, aliases within a small budget."""
     path = os.fspath(path)
-    try:
-        with open(path, encoding="utf-8") as fh:
-            data = yaml.load(fh, Loader=_Loader)  # noqa: S506 -- a SafeLoader subclass
-    except FileNotFoundError:
-        raise ConfigError(f"{path}: no such configuration file") from None
-    except (OSError, UnicodeDecodeError) as exc:
-        raise ConfigError(f"{path}: cannot read the configuration ({exc.__class__.__name__}: {exc})") from None
-    except yaml.YAMLError as exc:
-        mark = getattr(exc, "problem_mark", None)
-        where = f" at line {mark.line + 1}, column {mark.column + 1}" if mark else ""
-        problem = getattr(exc, "problem", None) or str(exc).splitlines()[0]
-        raise ConfigError(f"{path}: not valid YAML{where}: {problem}") from None
+    data = load_yaml_file(path, max_depth=schema_depth(Config), what="configuration file")
     return config_from_dict(data, source=path)
 
 

@@ -12,31 +12,18 @@ from __future__ import annotations
 
 import dataclasses
 import math
-import re
 import typing
 from dataclasses import field
 from typing import Any
 
-import yaml
-
 from ..errors import ConfigError
+from ..safe_yaml import excerpt
 
 
 def _f(doc: str, default: Any = dataclasses.MISSING, *, lo: float | None = None, hi: float | None = None,
        lo_open: bool = False, choices: tuple[str, ...] | None = None, **extra: Any) -> Any:
     meta = {"doc": doc, "lo": lo, "hi": hi, "lo_open": lo_open, "choices": choices, **extra}
     return field(default=default, metadata=meta)
-
-
-class _Loader(yaml.SafeLoader):
-    """SafeLoader that also reads ``1e8`` (no dot) as a float, as YAML 1.2 does."""
-
-
-_Loader.add_implicit_resolver(
-    "tag:yaml.org,2002:float",
-    re.compile(r"^[-+]?(?:[0-9][0-9_]*)(?:\.[0-9_]*)?[eE][-+]?[0-9]+$"),
-    list("-+0123456789"),
-)
 
 
 def _allowed(meta: dict[str, Any], tp: Any) -> str:
@@ -55,7 +42,7 @@ def _check_scalar(value: Any, tp: Any, meta: dict[str, Any], key: str) -> Any:
     raw = value
 
     def bad() -> ConfigError:
-        return ConfigError(f"{key}: {raw!r} is not allowed (allowed: {_allowed(meta, tp)})")
+        return ConfigError(f"{key}: {excerpt(raw)} is not allowed (allowed: {_allowed(meta, tp)})")
 
     if tp is bool:
         if not isinstance(value, bool):
@@ -84,12 +71,12 @@ def _check_scalar(value: Any, tp: Any, meta: dict[str, Any], key: str) -> Any:
 def _build(cls: type, data: Any, prefix: str) -> Any:
     where = prefix or "the top level"
     if not isinstance(data, dict):
-        raise ConfigError(f"{where}: expected a mapping of keys, got {type(data).__name__} {data!r}")
+        raise ConfigError(f"{where}: expected a mapping of keys, got {type(data).__name__} {excerpt(data)}")
     hints = typing.get_type_hints(cls)
     fields = {f.name: f for f in dataclasses.fields(cls) if not f.metadata.get("internal")}
     unknown = sorted(set(map(str, data)) - set(fields))
     if unknown:
-        raise ConfigError(f"{prefix + '.' if prefix else ''}{unknown[0]}: unknown key (allowed here: {', '.join(fields)})")
+        raise ConfigError(f"{prefix + '.' if prefix else ''}{str(unknown[0])[:60]}: unknown key (allowed here: {', '.join(fields)})")
     kwargs = {}
     for name, f in fields.items():
         key = f"{prefix}.{name}" if prefix else name
@@ -105,7 +92,7 @@ def _build(cls: type, data: Any, prefix: str) -> Any:
             item = typing.get_args(tp)[0]
             if not isinstance(value, list):
                 kind = {int: "integers", float: "numbers", str: "strings"}[item]
-                raise ConfigError(f"{key}: {value!r} is not allowed (allowed: a list of {kind})")
+                raise ConfigError(f"{key}: {excerpt(value)} is not allowed (allowed: a list of {kind})")
             kwargs[name] = tuple(_check_scalar(v, item, {}, f"{key}[{i}]") for i, v in enumerate(value))
         else:
             kwargs[name] = _check_scalar(value, tp, f.metadata, key)
@@ -129,7 +116,7 @@ def check_value(key: str, value: Any, tp: Any, meta: dict[str, Any]) -> Any:
         item = typing.get_args(tp)[0]
         if not isinstance(value, (list, tuple)):
             kind = {int: "integers", float: "numbers", str: "strings"}[item]
-            raise ConfigError(f"{key}: {value!r} is not allowed (allowed: a list of {kind})")
+            raise ConfigError(f"{key}: {excerpt(value)} is not allowed (allowed: a list of {kind})")
         return tuple(_check_scalar(v, item, {}, f"{key}[{i}]") for i, v in enumerate(value))
     return _check_scalar(value, tp, meta, key)
 
@@ -159,3 +146,19 @@ def schema_text(cls: type, prefix: str = "") -> str:
         if dataclasses.is_dataclass(tp):
             lines.append(schema_text(tp, key + "."))
     return "\n".join(lines)
+
+
+def schema_depth(cls: type) -> int:
+    """How deep a valid document of the schema ``cls`` nests (mappings and lists): the bound
+    the YAML reader enforces before building anything."""
+    hints = typing.get_type_hints(cls)
+    depth = 0
+    for f in dataclasses.fields(cls):
+        if f.metadata.get("internal"):
+            continue
+        tp = hints[f.name]
+        if dataclasses.is_dataclass(tp):
+            depth = max(depth, schema_depth(tp))
+        elif typing.get_origin(tp) is tuple:
+            depth = max(depth, 1)
+    return depth + 1

@@ -107,7 +107,7 @@ class Plant(PiezoNode):
         self.model = model
         self.dt = cfg.simulation.dt_s
         self.dt_ns = int(round(self.dt * 1e9))
-        self.limit = cfg.controller.voltage_limit_v
+        self.limit = cfg.actuators.patches.voltage_limit_v
         self.n_steps: int | None = int(round(p.duration_s / self.dt)) if p.duration_s > 0 else None
         self.timeout = p.command_timeout_s or DEFAULT_TIMEOUT_S[p.mode]
         disc = model.discrete(self.dt)

@@ -24,7 +24,7 @@ from typing import Any
 
 import yaml
 
-from ..errors import ConfigError
+from .errors import ConfigError
 
 MAX_BYTES = 1 << 20
 """Largest YAML text accepted (1 MiB): a configuration is a few kB."""
@@ -105,6 +105,8 @@ def _prescan(text: str, max_depth: int, max_aliases: int) -> None:
                               f" (allowed: a plain configuration; aliases that multiply are refused)")
 
     for event in yaml.parse(text, Loader=SafeLoader):
+        if getattr(event, "anchor", None) is not None and not max_aliases:
+            raise ConfigError(f"anchor &{event.anchor}{_line(event)}: anchors and aliases are not allowed")
         if isinstance(event, (yaml.MappingStartEvent, yaml.SequenceStartEvent)):
             depth += 1
             if depth > max_depth:
@@ -123,21 +125,24 @@ def _prescan(text: str, max_depth: int, max_aliases: int) -> None:
         elif isinstance(event, yaml.AliasEvent):
             aliases += 1
             if aliases > max_aliases:
+                if not max_aliases:
+                    raise ConfigError(f"alias *{event.anchor}{_line(event)}: anchors and aliases are not allowed")
                 raise ConfigError(f"more than {max_aliases} aliases{_line(event)} (allowed: at most {max_aliases})")
             add(anchored.get(event.anchor, 1))
 
 
-def load_yaml_text(text: str, *, max_depth: int = MAX_DEPTH, max_aliases: int = MAX_ALIASES) -> Any:
+def load_yaml_text(text: str, *, max_depth: int = MAX_DEPTH, max_aliases: int = MAX_ALIASES,
+                   max_bytes: int = MAX_BYTES) -> Any:
     """Parse one YAML document under the bounds of this module; :class:`ConfigError` if refused.
 
     The message has no source prefix; :func:`load_yaml_file` adds the path.
     """
-    if len(text) > MAX_BYTES:
-        raise ConfigError(f"{len(text)} characters is too large (allowed: at most {MAX_BYTES} bytes)")
+    if len(text) > max_bytes:
+        raise ConfigError(f"{len(text)} characters is too large (allowed: at most {max_bytes} bytes)")
     try:
         _prescan(text, max_depth, max_aliases)
         return yaml.load(text, Loader=SafeLoader)  # noqa: S506 -- a SafeLoader subclass
-    except yaml.YAMLError as exc:
+    except (yaml.YAMLError, RecursionError) as exc:
         mark = getattr(exc, "problem_mark", None)
         where = f" at line {mark.line + 1}, column {mark.column + 1}" if mark else ""
         problem = getattr(exc, "problem", None) or str(exc).splitlines()[0]
@@ -145,19 +150,19 @@ def load_yaml_text(text: str, *, max_depth: int = MAX_DEPTH, max_aliases: int = 
 
 
 def load_yaml_file(path: str | os.PathLike[str], *, max_depth: int = MAX_DEPTH,
-                   max_aliases: int = MAX_ALIASES) -> Any:
+                   max_aliases: int = MAX_ALIASES, what: str = "file") -> Any:
     """Read and parse a YAML file (at most :data:`MAX_BYTES`); one-line :class:`ConfigError`
-    naming the file if it is missing, unreadable, too large or refused."""
+    naming the file (``what`` it is) if it is missing, unreadable, too large or refused."""
     path = os.fspath(path)
     try:
         with open(path, "rb") as fh:
             raw = fh.read(MAX_BYTES + 1)
     except FileNotFoundError:
-        raise ConfigError(f"{path}: no such file") from None
+        raise ConfigError(f"{path}: no such {what}") from None
     except IsADirectoryError:
-        raise ConfigError(f"{path}: is a directory (allowed: a YAML file)") from None
+        raise ConfigError(f"{path}: cannot read the {what}: it is a directory (allowed: a YAML file)") from None
     except OSError as exc:
-        raise ConfigError(f"{path}: cannot read it ({exc.__class__.__name__}: {exc.strerror or exc})") from None
+        raise ConfigError(f"{path}: cannot read the {what} ({exc.__class__.__name__}: {exc.strerror or exc})") from None
     if len(raw) > MAX_BYTES:
         raise ConfigError(f"{path}: larger than {MAX_BYTES} bytes (allowed: at most {MAX_BYTES} bytes)")
     try:
