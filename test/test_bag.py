@@ -579,7 +579,7 @@ def test_recover_rewrites_missing_metadata_of_a_complete_bag(tmp_path, recorded)
         ("notes.mcap", b"hello, I am text\n", r"notes.mcap: not an MCAP file \(starts with b'hel"),
         ("short.mcap", b"\x89MCA", r"short.mcap: truncated inside the MCAP magic \(4 bytes\)"),
         ("bag/", None, r"bag: not a bag: no metadata.yaml and no .mcap file"),
-        ("bag/metadata.yaml", b"[1, 2", r"metadata.yaml: not a rosbag2 metadata file \(while"),
+        ("bag/metadata.yaml", b"[1, 2", r"metadata.yaml: not a rosbag2 metadata file \(not valid YAML at line 1"),
         ("bag/metadata.yaml", b"a: b", r"metadata.yaml: not a rosbag2 metadata file"),
     ],
     ids=["missing", "empty", "text", "short", "no-mcap", "bad-yaml", "not-rosbag2-yaml"],
