@@ -130,6 +130,49 @@ class ControllerConfig:
     design: str = _f("continuous: CARE (the paper, Eq. 7); discrete: DARE for the pair sampled at dt_s with "
                      "zero-order hold", choices=("continuous", "discrete"))
     dt_s: float = _f("controller sampling period", 0.001, lo=0.0, hi=1.0, lo_open=True)
+    feedback: str = _f("state: the regulator acts on the plant's full FE state (the paper's Eq. 7, the reference); "
+                       "estimate: on a steady-state Kalman estimate from the `sensors` (LQG; needs order modal, "
+                       "design discrete)", "state", choices=("state", "estimate"))
+    process_noise_tip_force_n: float = _f(
+        "estimate: the Kalman filter's process noise, a piecewise-constant force at the end-effector of this "
+        "standard deviation each step (N, X and Y). ASSUMPTION: 10 N, the size of the berthing disturbances the "
+        "design is for (the 0.1 m static tip load is about 1 kN)", 10.0, lo=0.0, lo_open=True)
+    process_noise_joint_torque_nm: float = _f(
+        "estimate: and a torque at each driven joint of this standard deviation (N m). ASSUMPTION: 1 N m, "
+        "motor torque ripple", 1.0, lo=0.0, lo_open=True)
+
+
+def _sensor(kind: str, unit: str, on: bool, noise: float, why: str) -> type:
+    """The configuration dataclass of one sensor kind, with its own defaults (so that a file
+    giving only ``enabled: true`` keeps the documented noise level)."""
+
+    @dataclass(frozen=True, kw_only=True)
+    class Sensor:
+        enabled: bool = _f(f"whether the plant publishes the {kind} on `measurements`", on)
+        noise_std: float = _f(f"standard deviation of the white measurement noise ({unit}); {why}", noise, lo=0.0)
+        bias: float = _f(f"constant offset added to every reading ({unit}); the estimator does not know it", 0.0)
+        quantization: float = _f(f"reading resolution ({unit}); 0: none", 0.0, lo=0.0)
+
+    Sensor.__name__ = Sensor.__qualname__ = f"{kind.title().replace(' ', '')}Config"
+    return Sensor
+
+
+EncodersConfig = _sensor("joint encoders", "rad", True, 1.0e-5, "ASSUMPTION: about a 19-bit absolute encoder")
+TrackerConfig = _sensor("tip tracker", "m", True, 5.0e-4, "ASSUMPTION: an optical tracker at a few metres")
+StrainConfig = _sensor("patch strain", "strain, dimensionless", True, 1.0e-6,
+                       "ASSUMPTION: a strain-gauge bridge with a low-noise amplifier")
+AccelerometerConfig = _sensor("tip accelerometer", "m/s^2", False, 2.0e-2, "ASSUMPTION: a MEMS sensor over 500 Hz")
+
+
+@dataclass(frozen=True, kw_only=True)
+class SensorsConfig:
+    """What a lab measures (see :mod:`piezoarm_ros.core.sensors`); realistic noise levels by default."""
+
+    seed: int = _f("seed of the one noise stream of all sensors (deterministic runs)", 1, lo=0, hi=2**63 - 1)
+    encoders: EncodersConfig = _f("joint encoders: shoulder, elbow, wrist angle (rad)", EncodersConfig())
+    tracker: TrackerConfig = _f("external tracker of the end-effector position X, Y (m, world)", TrackerConfig())
+    strain: StrainConfig = _f("strain of each patch's layer, collocated with the actuators", StrainConfig())
+    accelerometer: AccelerometerConfig = _f("tip accelerometer X, Y (m/s^2, world)", AccelerometerConfig())
 
 
 INITIAL_DEFORMATIONS = ("paper_text", "slides", "static_tip_load", "tip_impulse", "none")
@@ -158,6 +201,7 @@ class Config:
     controller: ControllerConfig = _f("the LQR controller (Eq. 7)")
     simulation: SimulationConfig = _f("the simulated run")
     damping: DampingConfig = _f("structural damping", DampingConfig())
+    sensors: SensorsConfig = _f("the lab's sensors (published on `measurements`)", SensorsConfig())
     source: str = field(default="<memory>", compare=False, metadata={"internal": True})
 
 
@@ -176,6 +220,16 @@ def _cross_check(cfg: Config) -> None:
     act = cfg.actuators
     if not (act.patches.enabled or act.shoulder.enabled or act.elbow.enabled):
         raise ConfigError("actuators: none enabled (allowed: enable patches, shoulder or elbow)")
+    if cfg.controller.feedback == "estimate":
+        c = cfg.controller
+        if c.order != "modal" or c.design != "discrete":
+            raise ConfigError(f"controller.feedback: estimate with order {c.order}, design {c.design} (allowed: "
+                              f"order modal and design discrete: the filter runs on the sampled modal model)")
+        for kind in ("encoders", "tracker", "strain", "accelerometer"):
+            sc = getattr(cfg.sensors, kind)
+            if sc.enabled and sc.noise_std == 0 and sc.quantization == 0:
+                raise ConfigError(f"sensors.{kind}.noise_std: 0 with feedback estimate (allowed: > 0, or a "
+                                  f"quantization step: a noise-free sensor makes the Kalman filter singular)")
     if cfg.damping.kind == "rayleigh" and cfg.damping.alpha_per_s == 0 and cfg.damping.beta_s == 0:
         raise ConfigError("damping: kind rayleigh with alpha_per_s = beta_s = 0 (allowed: set one of them > 0, or kind none)")
     if cfg.damping.kind == "modal" and cfg.damping.zeta == 0:
