@@ -11,7 +11,8 @@ from piezoarm_ros.core.estimator import (
     Estimator, check_observable, design_measurement, design_model, kalman_gain, lqg_closed_loop,
     process_noise_input,
 )
-from piezoarm_ros.core.lqr import dare, name_poles
+from piezoarm_ros.core.lqr import dare
+from piezoarm_ros.core.stability import name_poles
 from piezoarm_ros.core.model import build_model
 from piezoarm_ros.core.sensors import SensorModel, SensorSpec, build_sensor_model
 from piezoarm_ros.errors import DesignError

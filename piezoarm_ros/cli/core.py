@@ -13,7 +13,8 @@ import numpy as np
 
 from ..core.arm import link_mass
 from ..core.config import load_config, schema_text
-from ..core.lqr import check_sampled_loop, closed_loop_matrix, damping_ratios, design_lqr
+from ..core.lqr import closed_loop_matrix, damping_ratios, design_lqr
+from ..core.stability import check_sampled_loop
 from ..errors import DesignError
 from ..core.model import Model, build_model
 from ..core.simulate import simulate_continuous, simulate_sampled, summarize, summary_table

@@ -24,7 +24,8 @@ from .estimator import (
     DesignModel, Estimator, KalmanGain, check_observable, design_measurement, design_model, kalman_gain,
     lqg_closed_loop, process_noise_input,
 )
-from .lqr import SAMPLED_RADIUS_TOLERANCE, LqrDesign, name_poles
+from .lqr import LqrDesign
+from .stability import SAMPLED_RADIUS_TOLERANCE, name_poles
 from .model import Model
 from .sensors import SensorModel, SensorSpec, build_sensor_model
 from .simulate import Run, finish_run, run_length
