@@ -17,9 +17,10 @@ import fcntl
 import os
 import stat
 from pathlib import Path
-from types import TracebackType
 
 from piezoarm_ros.errors import BagError
+
+from .records import Closing
 
 LOCK_FILE = "recorder.lock"
 """Name of the lock file in a bag directory."""
@@ -27,7 +28,7 @@ LOCK_FILE = "recorder.lock"
 _FLAGS = os.O_RDWR | os.O_NOFOLLOW | os.O_NONBLOCK | os.O_CLOEXEC
 
 
-class BagLock:
+class BagLock(Closing):
     """An exclusive lock on a bag directory; release it with :meth:`release` or ``with``.
 
     Use :meth:`create` for a new bag (the lock file must not exist yet,
@@ -113,6 +114,10 @@ class BagLock:
         """The lock is still held by this object."""
         return self._fd is not None
 
+    def close(self) -> None:
+        """Release the lock (:meth:`release`), for ``with``."""
+        self.release()
+
     def release(self) -> None:
         """Remove the lock file and drop the lock; safe to call more than once."""
         if self._fd is None:
@@ -125,17 +130,6 @@ class BagLock:
             pass  # a leftover lock file is harmless: it is not locked
         os.close(self._fd)
         self._fd = None
-
-    def __enter__(self) -> BagLock:
-        return self
-
-    def __exit__(
-        self,
-        exc_type: type[BaseException] | None,
-        exc: BaseException | None,
-        traceback: TracebackType | None,
-    ) -> None:
-        self.release()
 
 
 def _holder_text(fd: int) -> str:

@@ -6,7 +6,6 @@ import os
 import struct
 from collections.abc import Callable, Iterable, Iterator
 from pathlib import Path
-from types import TracebackType
 from typing import IO, Any
 
 from mcap.exceptions import McapError
@@ -19,6 +18,7 @@ from piezoarm_ros.errors import BagError, one_line
 from .files import MCAP_ERRORS, Salvage, locate_mcap, open_index, read_header
 from .metadata import check_custom_data, load_yaml
 from .records import (
+    Closing,
     CUSTOM_DATA_RECORD,
     MESSAGE_ENCODING,
     RECORD_NAME,
@@ -30,7 +30,7 @@ from .records import (
 )
 
 
-class BagReader:
+class BagReader(Closing):
     """Read a bag written by :class:`BagWriter`, rosbag2 or any ``ros2`` MCAP writer.
 
     Parameters
@@ -146,17 +146,6 @@ class BagReader:
             self.topics[channel.topic] = TopicInfo(
                 schema.name, channel.metadata.get("offered_qos_profiles", ""), count
             )
-
-    def __enter__(self) -> BagReader:
-        return self
-
-    def __exit__(
-        self,
-        exc_type: type[BaseException] | None,
-        exc: BaseException | None,
-        traceback: TracebackType | None,
-    ) -> None:
-        self.close()
 
     def close(self) -> None:
         """Close the file; safe to call more than once."""

@@ -7,7 +7,7 @@ writer, the reader and recovery exchange them.
 from __future__ import annotations
 
 from dataclasses import dataclass, field
-from typing import Any, Literal, NamedTuple, get_args
+from typing import Any, Literal, NamedTuple, Self, get_args
 
 from piezoarm_ros.errors import BagError
 
@@ -37,6 +37,19 @@ _INFINITE = {"sec": 9223372036, "nsec": 854775807}
 History = Literal["keep_last", "keep_all"]
 Reliability = Literal["reliable", "best_effort"]
 Durability = Literal["volatile", "transient_local"]
+
+
+class Closing:
+    """``with obj:`` closes ``obj`` on the way out (its :meth:`close`), error or not."""
+
+    def close(self) -> object:  # pragma: no cover - every user defines it
+        raise NotImplementedError
+
+    def __enter__(self) -> Self:
+        return self
+
+    def __exit__(self, *exc_info: object) -> None:
+        self.close()
 
 
 @dataclass(frozen=True)

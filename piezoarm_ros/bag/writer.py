@@ -6,7 +6,6 @@ import os
 import threading
 from collections.abc import Mapping
 from pathlib import Path
-from types import TracebackType
 from typing import IO
 
 from piezoarm_ros.errors import BagError
@@ -14,11 +13,11 @@ from piezoarm_ros.errors import BagError
 from .lock import LOCK_FILE, BagLock
 from .mcapfile import McapFileWriter
 from .metadata import check_custom_data, open_new, qos_yaml, write_metadata_yaml
-from .records import DEFAULT_CHUNK_SIZE, SCHEMA_ENCODING, U64_LIMIT, QosProfile, TopicRecord
+from .records import Closing, DEFAULT_CHUNK_SIZE, SCHEMA_ENCODING, U64_LIMIT, QosProfile, TopicRecord
 from .schemas import message_schema
 
 
-class BagWriter:
+class BagWriter(Closing):
     """Write a rosbag2 (Jazzy) bag with one MCAP file.
 
     Use it as a context manager or call :meth:`close`; a background thread
@@ -125,17 +124,6 @@ class BagWriter:
                 daemon=True,
             )
             self._flusher.start()
-
-    def __enter__(self) -> BagWriter:
-        return self
-
-    def __exit__(
-        self,
-        exc_type: type[BaseException] | None,
-        exc: BaseException | None,
-        traceback: TracebackType | None,
-    ) -> None:
-        self.close()
 
     @property
     def message_count(self) -> int:
