@@ -5,7 +5,7 @@ and ``/diagnostics``.
 
 The step tag
 ------------
-Every ``Float64MultiArray`` on ``state``, ``tip_state`` and ``piezo_voltages`` has two layout
+Every ``Float64MultiArray`` on ``state``, ``tip_state``, ``piezo_voltages`` and ``joint_torques`` has two layout
 dimensions: ``dim[0]`` describes ``data`` (its label names the fields, ``size = stride = len``),
 ``dim[1] = (label="step=K", size=1, stride=1)`` tags the message with the simulation step ``K``
 (time ``t = K dt``) it belongs to; the layout stays a valid ``len x 1`` array for generic
@@ -24,7 +24,9 @@ STATE_TOPIC = "state"
 TIP_TOPIC = "tip_state"
 JOINT_TOPIC = "joint_states"
 VOLTAGE_TOPIC = "piezo_voltages"
+TORQUE_TOPIC = "joint_torques"
 APPLIED_TOPIC = "applied_voltages"
+APPLIED_TORQUE_TOPIC = "applied_torques"
 CLOCK_TOPIC = "/clock"
 DIAGNOSTICS_TOPIC = "/diagnostics"
 

@@ -233,3 +233,25 @@ def replace(cfg: Config, **changes: Any) -> Config:
 def schema_text(cls: type = Config, prefix: str = "") -> str:
     """The documented schema of the configuration, one line per key: ``key: allowed -- doc [default]``."""
     return _schema_text(cls, prefix)
+
+
+def write_variant(src: str | os.PathLike, dst: str | os.PathLike, changes: dict[str, Any]) -> Config:
+    """Write the configuration ``src`` with ``changes`` (dotted keys, e.g.
+    ``{"actuators.shoulder.enabled": False}``) to ``dst`` (YAML, with a header naming both) and
+    return it as read back from ``dst``: the file a run reads is the one written. A change to a
+    key the schema does not know is refused like any bad configuration (:class:`ConfigError`)."""
+    import yaml
+
+    data = load_yaml_file(os.fspath(src), max_depth=schema_depth(Config), what="configuration file")
+    for dotted, value in changes.items():
+        node = data
+        *parents, leaf = dotted.split(".")
+        for key in parents:
+            node = node.setdefault(key, {})
+        node[leaf] = value
+    config_from_dict(data, source=os.fspath(dst))
+    head = "".join(f"#   {k}: {v!r}\n" for k, v in changes.items())
+    with open(dst, "w", encoding="utf-8") as fh:
+        fh.write(f"# Derived from {os.fspath(src)} with:\n{head}")
+        yaml.safe_dump(data, fh, sort_keys=False)
+    return load_config(dst)

@@ -1,12 +1,15 @@
-"""``controller``: the LQR state feedback ``u = clip(-K X, ±voltage_limit_v)`` (Eq. 7).
+"""``controller``: the LQR state feedback ``u = clip(-K X, ±limits)`` (Eq. 7) over the enabled ``actuators``.
 
 Builds the same model as the plant from the same configuration, designs the gain at start-up
 (:func:`piezoarm_ros.core.lqr.design_lqr`; the design time and the closed-loop frequency and
 damping ratio of the first modes are logged), subscribes to ``state`` and answers every state
 with one ``piezo_voltages`` command (V, one per patch in the order of ``piezo.elements``,
-``dim[0]`` labelled with the patch names) carrying the state's step tag. The arithmetic is that
-of :func:`piezoarm_ros.core.simulate.simulate_sampled` (``-K @ x``, then ``np.clip``), so a
-lockstep run reproduces the core to rounding.
+``dim[0]`` labelled with the patch names; zeros when the patches are disabled) and, when a
+joint motor is enabled, one ``joint_torques`` command (N·m, ``[tau_s, tau_e]``, a disabled
+motor's entry 0), each carrying the state's step tag. The arithmetic is that of
+:func:`piezoarm_ros.core.simulate.simulate_sampled` (``-K_full @ x`` over the full command
+vector, then ``np.clip`` to each input's limit), so a lockstep run reproduces the core to
+rounding. The design time and the chosen input weights (``auto``) are logged.
 
 ``control_enabled`` (may be changed while running, e.g. ``ros2 param set``) false answers
 zeros: the uncontrolled baseline on the same stack. A state of the wrong length or with
@@ -27,7 +30,8 @@ from rclpy.parameter import Parameter
 from std_msgs.msg import Float64MultiArray
 
 from ..core.lqr import damping_ratios, design_lqr
-from ..protocol import DIAGNOSTICS_TOPIC, MODES, STATE_LABEL, STATE_TOPIC, VOLTAGE_TOPIC
+from ..core.model import TORQUE_NAMES
+from ..protocol import DIAGNOSTICS_TOPIC, MODES, STATE_LABEL, STATE_TOPIC, TORQUE_TOPIC, VOLTAGE_TOPIC
 from ..ros.diagnostics import FaultCounter, diagnostic_status
 from ..ros.params import load_model, param
 from ..ros.qos import DIAGNOSTICS_QOS, stream_qos
@@ -60,11 +64,14 @@ class Controller(PiezoNode):
         self.design = design = design_lqr(model)
         self.control_enabled = p.control_enabled
         # operands in 64-byte-aligned buffers: identical bytes on every run (common.aligned_empty)
-        self._neg_k = aligned(-design.K)
+        self._neg_k = aligned(-design.K_full)  # over the full command vector [e; tau_s, tau_e]
         self._lim = design.voltage_limit
+        self._lims = design.full_limits
         self._n = model.n_states
-        self._xbuf, self._ubuf = aligned_empty(model.n_states), aligned_empty(model.n_patches)
-        self._zero = np.zeros(model.n_patches)
+        self._m = m = model.n_patches
+        self._xbuf, self._ubuf = aligned_empty(model.n_states), aligned_empty(design.n_inputs)
+        self._zero = np.zeros(design.n_inputs)
+        self._torques = bool(np.any(design.input_columns >= m))
         self.answered = 0
         self.faults = FaultCounter(self.get_logger())
         self._label = ",".join(model.ss.input_names)
@@ -72,6 +79,9 @@ class Controller(PiezoNode):
         self._wire_state = ArrayWire(STATE_LABEL, model.n_states)
         self._wire_cmd = ArrayWire(self._label, model.n_patches)
         self._pub = self.create_publisher(Float64MultiArray, VOLTAGE_TOPIC, stream_qos(p.mode, depth=p.qos_depth))
+        self._pub_torque = (self.create_publisher(Float64MultiArray, TORQUE_TOPIC, stream_qos(p.mode, depth=p.qos_depth))
+                            if self._torques else None)
+        self._wire_torque = ArrayWire(",".join(TORQUE_NAMES), len(TORQUE_NAMES))
         self._sub = self.create_direct_subscription(
             Float64MultiArray, STATE_TOPIC, self._on_state,
             stream_qos(p.mode, depth=p.qos_depth, subscriber_newest=p.mode == "realtime"))
@@ -82,7 +92,9 @@ class Controller(PiezoNode):
         modes = ", ".join(f"{f:.4g} Hz zeta {z:.3g}" for f, z in zip(freq[: p.log_modes], zeta[: p.log_modes]))
         self.get_logger().info(
             f"LQR designed in {design.seconds * 1e3:.1f} ms ({design.order}, {design.design}, "
-            f"{cfg.controller.modes} modes, limit {self._lim:g} V); closed loop: {modes}; "
+            f"{cfg.controller.modes} modes, inputs {', '.join(design.input_names)}, limits "
+            f"{', '.join(f'{v:g}' for v in design.limits)} V or N m, input weights {cfg.controller.input_weight} "
+            + ", ".join(f"{k} {v:.4g}" for k, v in design.input_weights.items()) + f"); closed loop: {modes}; "
             f"control {'on' if self.control_enabled else 'OFF (zero volts)'}, mode {p.mode}")
 
     def _on_parameters(self, params: list[Parameter]) -> SetParametersResult:
@@ -103,16 +115,22 @@ class Controller(PiezoNode):
         if self.control_enabled:
             np.copyto(self._xbuf, x)
             u = np.matmul(self._neg_k, self._xbuf, out=self._ubuf)
-            np.clip(u, -self._lim, self._lim, out=u)
+            np.clip(u, -self._lims, self._lims, out=u)
         else:
             u = self._zero
+        m = self._m
         if tag is not None:
-            self.publish_waiting(self._pub, self._wire_cmd.encode(tag, u))
+            self.publish_waiting(self._pub, self._wire_cmd.encode(tag, u[:m]))
+            if self._pub_torque is not None:
+                self.publish_waiting(self._pub_torque, self._wire_torque.encode(tag, u[m:]))
         else:  # an untagged state (a third-party publisher): an untagged answer
-            msg = float_array(self._label, u.size)
-            msg.data = as_doubles(u)
-            set_step(msg, None)
-            self.publish_waiting(self._pub, msg)
+            for pub, label, part in ((self._pub, self._label, u[:m]), (self._pub_torque, ",".join(TORQUE_NAMES), u[m:])):
+                if pub is None:
+                    continue
+                msg = float_array(label, part.size)
+                msg.data = as_doubles(part)
+                set_step(msg, None)
+                self.publish_waiting(pub, msg)
         self.answered += 1
 
     def on_stop_requested(self, executor: object) -> None:

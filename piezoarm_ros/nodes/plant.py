@@ -7,19 +7,27 @@ unless said:
   ``model.arm.state_labels()``; ``tip_state``: node 11 ``[x, y, θ, vx, vy, ω]``, world frame,
   absolute, SI;
 - ``joint_states`` (sensor_msgs/JointState): shoulder, elbow, wrist; position = configured angle
-  + elastic rotation across the joint (rad), velocity (rad/s), effort = the joint spring's moment
-  (N·m); stamp = simulation time, ``frame_id = "world"``;
+  + elastic rotation ``Δθ`` across the joint (rad), velocity (rad/s), effort = the joint's total
+  moment on its inboard side, spring plus motor, ``k_θ Δθ - τ`` (N·m; ``τ`` the motor torque
+  held over the step that ends at this sample, ``u_{k-1}``: 0 at step 0, for the wrist and a
+  disabled motor); stamp =
+  simulation time, ``frame_id = "world"``;
 - ``/clock``: simulation time ``k dt``; ``/diagnostics`` every ``diagnostics_period_s`` (wall);
 - ``applied_voltages`` (realtime only): the ``u_k`` of ``X_{k+1} = Φ X_k + Γ0 u_k`` (V, one per
   patch, clamped; zeros while the watchdog has fired), tagged ``step=k``, ``k = 0..N-1``;
-- subscribed, ``piezo_voltages``: one voltage per patch (V) in the order of ``piezo.elements``.
+- ``applied_torques`` (realtime, motors enabled): the ``[τ_s, τ_e]`` of the same step (N·m);
+- subscribed, ``piezo_voltages``: one voltage per patch (V) in the order of ``piezo.elements``;
+  ``joint_torques`` (when ``actuators`` enables a motor): ``[τ_s, τ_e]`` (N·m, a disabled
+  motor's entry held at 0). The plant steps the full command vector ``u = [e; τ_s, τ_e]``
+  (:mod:`.commands`: one gate per stream, the same rules for both).
 
 The Float64MultiArray topics carry the step tag ``dim[1] = ("step=0000000042", 1, 1)``
 (:mod:`piezoarm_ros.protocol`), as CDR bytes of fixed layouts (:mod:`piezoarm_ros.ros.wire`).
 
 **lockstep** (default): after the controller (and, with ``wait_for_recorder``, a recorder on
 every topic) has matched for ``settle_s``, for ``k = 0..N`` (``N = round(duration_s / dt)``):
-publish ``X_k``, wait for the one command tagged ``step=k``, and (``k < N``) step
+publish ``X_k``, wait for the one command tagged ``step=k`` on every enabled command stream,
+and (``k < N``) step
 ``X_{k+1} = Φ X_k + Γ0 u_k``: the ``X``, ``U`` and ``tip`` of
 :func:`~piezoarm_ros.core.simulate.simulate_sampled`, ``N + 1`` messages per topic. A command
 tagged with another step (stale, repeated, a second controller) is rejected and counted, so no
@@ -28,12 +36,13 @@ step is lost, doubled or answered twice; no answer within ``command_timeout_s`` 
 
 **realtime**: ticks at ``t0 + (j + 1) dt`` (wall; a late tick is not skipped), each stepping with
 the newest command held; an answer older than the last published step counts as late. No
-command for ``command_timeout_s`` while the plant was listening fires the watchdog: zero volts
-(``applied_voltages`` shows them) until commands come back.
+command for ``command_timeout_s`` while the plant was listening fires the watchdog of that
+stream: zero volts (``applied_voltages`` shows them), or zero torques, until commands come back.
 
 Commands with a wrong length, NaN/infinity, undecodable bytes or a step not published are
-rejected, counted by kind (``rejected_<kind>`` in ``/diagnostics``) and warned about (at most once
-a second per kind); values beyond ``controller.voltage_limit_v`` are clamped and counted.
+rejected, counted by kind (``rejected_<kind>``, ``torques_rejected_<kind>`` in ``/diagnostics``)
+and warned about (at most once a second per kind); values beyond the limits of ``actuators`` are
+clamped and counted.
 ``/diagnostics`` also gives the published count per topic (to check a bag against), the last
 accepted command's step, the watchdog, the tick timing and the round trip.
 """
@@ -52,10 +61,10 @@ from std_msgs.msg import Float64MultiArray
 
 from ..core.arm import JOINT_NAMES
 from . import PLANT_RUNNING, announce_ready
-from .commands import CommandGate
+from .commands import CommandStream, CommandStreams
 from ..protocol import (
-    APPLIED_TOPIC, CLOCK_TOPIC, DIAGNOSTICS_TOPIC, JOINT_TOPIC, MODES, STATE_LABEL,
-    STATE_TOPIC, TIP_LABEL, TIP_TOPIC, VOLTAGE_TOPIC,
+    APPLIED_TOPIC, APPLIED_TORQUE_TOPIC, CLOCK_TOPIC, DIAGNOSTICS_TOPIC, JOINT_TOPIC, MODES, STATE_LABEL,
+    STATE_TOPIC, TIP_LABEL, TIP_TOPIC, TORQUE_TOPIC, VOLTAGE_TOPIC,
 )
 from ..ros.diagnostics import FaultCounter, Histogram, diagnostic_status
 from ..ros.libc import set_timer_slack
@@ -110,7 +119,11 @@ class Plant(PiezoNode):
         self.limit = cfg.actuators.patches.voltage_limit_v
         self.n_steps: int | None = int(round(p.duration_s / self.dt)) if p.duration_s > 0 else None
         self.timeout = p.command_timeout_s or DEFAULT_TIMEOUT_S[p.mode]
-        disc = model.discrete(self.dt)
+        self.faults = FaultCounter(self.get_logger())
+        self.streams = CommandStreams(p.mode, model, lambda key: self.faults if key == "commands" else
+                                      FaultCounter(self.get_logger()), VOLTAGE_TOPIC, TORQUE_TOPIC)
+        self.commands = self.streams.voltages.gate
+        disc = model.discrete(self.dt, with_torques=self.streams.with_torques)
         # every matrix-vector operand in 64-byte-aligned buffers: identical bytes on every run
         self._phi, self._gam = aligned(disc.Phi), aligned(disc.Gamma0)
         c_tip, self._tip_off = model.arm.tip_output()
@@ -118,11 +131,10 @@ class Plant(PiezoNode):
         self._c_tip, self._c_j = aligned(c_tip), aligned(c_j)
         n, m = model.n_states, model.n_patches
         self.x = aligned(model.arm.initial_state())
-        self._ubuf, self._t1, self._t2 = aligned_empty(m), aligned_empty(n), aligned_empty(n)
+        self._ubuf, self._t1, self._t2 = self.streams.u, aligned_empty(n), aligned_empty(n)
         self._tip, self._jv = aligned_empty(6), aligned_empty(6)
         self.k = 0
-        self._zero = np.zeros(m)
-        self._u = self._zero
+        self._m = m
 
         stream = stream_qos(p.mode, depth=p.qos_depth)
         self._pub_state = self.create_publisher(Float64MultiArray, STATE_TOPIC, stream)
@@ -136,23 +148,27 @@ class Plant(PiezoNode):
             Float64MultiArray, VOLTAGE_TOPIC, self._on_command,
             stream_qos(p.mode, depth=p.qos_depth, subscriber_newest=p.mode == "realtime"))
         self._voltage_topic = self._sub_cmd.topic_name
+        self._sub_torque = self._pub_applied_torque = None
+        if self.streams.torques is not None:
+            ts = self.streams.torques
+            self._sub_torque = self.create_direct_subscription(
+                Float64MultiArray, TORQUE_TOPIC, lambda data: self._on_command(data, ts),
+                stream_qos(p.mode, depth=p.qos_depth, subscriber_newest=p.mode == "realtime"))
+            ts.topic = self._sub_torque.topic_name
+            if p.mode == "realtime":
+                self._pub_applied_torque = self.create_publisher(Float64MultiArray, APPLIED_TORQUE_TOPIC, stream)
         # messages go out and come in as CDR bytes of fixed layouts (ros.wire.ArrayWire)
         self._wire_state = ArrayWire(STATE_LABEL, n)
         self._wire_tip = ArrayWire(TIP_LABEL, 6)
         self._wire_joint = JointStateWire(JOINT_NAMES, JOINT_FRAME)
         self._wire_clock = ClockWire()
-        self._wire_cmd = ArrayWire(",".join(model.ss.input_names), m)  # commands in, applied_voltages out
+        self._wire_cmd = self.streams.voltages.wire  # commands in, applied_voltages out
 
-        self.faults = FaultCounter(self.get_logger())
-        self.commands = CommandGate(p.mode, self.limit, self.faults)
         self.overruns = 0
-        self.watchdog_fired = False
-        self.watchdog_trips = 0
         self.running = False
         self.finished = False
         self._awaiting = False
         self._sent_at = 0.0
-        self._last_cmd_at = 0.0
         self._ready_since: float | None = None
         self._run_started = math.nan
         self.wall_s = math.nan
@@ -170,23 +186,33 @@ class Plant(PiezoNode):
         self._watch_timer = self.create_timer(0.1, self._check_lockstep_timeout) if p.mode == "lockstep" else None
         self.create_timer(p.diagnostics_period_s, self._publish_diagnostics)
         self.get_logger().info(
-            f"plant: {cfg.source}, {model.n_states} states, {m} patches, dt {self.dt * 1e3:g} ms, mode {p.mode}, "
+            f"plant: {cfg.source}, {model.n_states} states, {m} patches"
+            + (", joint torques" if self.streams.with_torques else "") + f", dt {self.dt * 1e3:g} ms, mode {p.mode}, "
             + (f"{self.n_steps} steps ({p.duration_s:g} s)" if self.n_steps is not None else "no end")
             + f"; waiting for the controller{' and the recorder' if p.wait_for_recorder else ''}")
+
+    @property
+    def watchdog_fired(self) -> bool:
+        """Realtime: some command stream's watchdog holds it at zero."""
+        return any(s.gate.watchdog_fired for s in self.streams.streams)
+
+    @property
+    def watchdog_trips(self) -> int:
+        return sum(s.gate.watchdog_trips for s in self.streams.streams)
 
     # ------------------------------------------------------------------ start-up
 
     def _peers_ready(self) -> bool:
         """The controller (and, if asked, the recorder) are matched on every topic."""
-        ctrl = self._sub_cmd.get_publisher_count() >= 1
+        ctrl = self._sub_cmd.get_publisher_count() >= 1 and (
+            self._sub_torque is None or self._sub_torque.get_publisher_count() >= 1)
         if not self.params.wait_for_recorder:
             return ctrl and self._pub_state.get_subscription_count() >= 1
         streams = [self._pub_tip, self._pub_joint, self._pub_clock, self._pub_diag]
-        if self._pub_applied is not None:
-            streams.append(self._pub_applied)
+        streams += [pub for pub in (self._pub_applied, self._pub_applied_torque) if pub is not None]
         return (ctrl and self._pub_state.get_subscription_count() >= 2
                 and all(pub.get_subscription_count() >= 1 for pub in streams)
-                and self.count_subscribers(self._voltage_topic) >= 2)
+                and all(self.count_subscribers(s.topic) >= 2 for s in self.streams.streams))
 
     def _check_ready(self) -> None:
         now = time.monotonic()
@@ -204,7 +230,7 @@ class Plant(PiezoNode):
         self._ready_timer.cancel()
         self.running = True
         self._run_started = time.perf_counter()
-        self._last_cmd_at = time.monotonic()
+        self.streams.start(time.monotonic())
         self.get_logger().info(PLANT_RUNNING)
         announce_ready()
         if self.params.mode == "lockstep":
@@ -234,6 +260,7 @@ class Plant(PiezoNode):
         k, x = self.k, self.x
         data = self._wire_state.encode(k, x)
         self._awaiting = True
+        self.streams.begin_step()
         self._pub_times[k % RING] = time.perf_counter()
         if not self.publish_waiting(self._pub_state, data):
             return
@@ -243,6 +270,8 @@ class Plant(PiezoNode):
         np.matmul(self._c_j, x, out=self._jv)
         jv = self._jv + self._j_off
         effort = self._j_k * (jv[:3] - self._j_off[:3])
+        if self.streams.with_torques:
+            effort[:2] -= self._ubuf[self._m:]  # the motor torques u_{k-1} held up to this sample
         ok = (self.publish_waiting(self._pub_tip, self._wire_tip.encode(k, self._tip + self._tip_off))
               and self.publish_waiting(self._pub_joint, self._wire_joint.encode(sec, nsec, jv[:3], jv[3:], effort)))
         if ok and (self.params.mode == "realtime" or k % self.params.clock_every == 0 or k == self.n_steps):
@@ -256,35 +285,36 @@ class Plant(PiezoNode):
         np.add(self._t1, self._t2, out=self.x)
         self.k += 1
 
-    def _on_command(self, data: bytes) -> None:
-        """Check one serialized command and apply it (lockstep) or hold it (realtime)."""
+    def _on_command(self, data: bytes, stream: CommandStream | None = None) -> None:
+        """Check one serialized command of ``stream`` (default: the voltages) and apply it
+        (lockstep, once every stream has answered) or hold it (realtime)."""
         now = time.perf_counter()
-        self.commands.received += 1
-        checked = decode_checked(self._wire_cmd, data, self.faults, "command")
+        stream = stream or self.streams.voltages
+        gate = stream.gate
+        gate.received += 1
+        checked = decode_checked(stream.wire, data, gate.faults, gate.what)
         if checked is None:
             return
         tag, u = checked
-        u = self.commands.admit(tag, u, running=self.running and not self.finished, step=self.k,
-                                awaiting=self._awaiting)
-        if u is None:
+        if not self.streams.accept(stream, tag, u, running=self.running and not self.finished, step=self.k,
+                                   awaiting=self._awaiting):
             return
         if self.params.mode == "lockstep":
+            if not self.streams.all_answered():
+                return
             self._awaiting = False
             if tag is not None:
                 self.rtt_us.add((now - self._pub_times[tag % RING]) * 1e6)
             if self.n_steps is not None and self.k >= self.n_steps:
                 self._end()
                 return
-            self._advance(u)
+            self._advance(self._ubuf)
             self._publish_step()
             return
-        # realtime: hold the newest command
-        self._u = u
-        self._last_cmd_at = time.monotonic()
-        if self.watchdog_fired:
-            self.watchdog_fired = False
-            self.get_logger().info(f"watchdog: commands are back at step {self.k}")
-        if tag is not None:
+        # realtime: hold the newest command (accept put it in its part of the command vector)
+        if self.streams.heard(stream, time.monotonic()):
+            self.get_logger().info(f"watchdog: {stream.topic} commands are back at step {self.k}")
+        if tag is not None and stream is self.streams.voltages:
             t_pub = self._pub_times[tag % RING]
             if tag <= self.k and math.isfinite(t_pub):
                 self.rtt_us.add((now - t_pub) * 1e6)
@@ -313,17 +343,18 @@ class Plant(PiezoNode):
             return
         # the controller is silent when no command came for the timeout while the plant was
         # listening: a plant catching up after a stall of its own has not read what is waiting
-        if self.listened_at - self._last_cmd_at > self.timeout:
-            if not self.watchdog_fired:
-                self.watchdog_fired = True
-                self.watchdog_trips += 1
-                self.get_logger().warning(f"watchdog: no command for {self.timeout * 1e3:g} ms at step "
-                                          f"{self.k}: zero volts until commands come back")
-            self._u = self._zero
-        self._advance(self._u)
+        for fired in self.streams.watchdog(self.listened_at, self.timeout):
+            self.get_logger().warning(f"watchdog: no command for {self.timeout * 1e3:g} ms at step {self.k}"
+                                      + ("" if fired is self.streams.voltages else f" on {fired.topic}")
+                                      + f": zero {'volts' if fired is self.streams.voltages else 'torques'} "
+                                      "until commands come back")
+        self._advance(self._ubuf)
         self._publish_step()
         if self._pub_applied is not None:
-            self.publish_waiting(self._pub_applied, self._wire_cmd.encode(self.k - 1, self._ubuf))
+            self.publish_waiting(self._pub_applied, self._wire_cmd.encode(self.k - 1, self._ubuf[: self._m]))
+        if self._pub_applied_torque is not None:
+            ts = self.streams.torques
+            self.publish_waiting(self._pub_applied_torque, ts.wire.encode(self.k - 1, ts.part))
 
     def _check_lockstep_timeout(self) -> None:
         if self.running and self._awaiting and not self.finished and time.perf_counter() - self._sent_at > self.timeout:
@@ -341,6 +372,9 @@ class Plant(PiezoNode):
                        f"({self.k / max(self.wall_s, 1e-9):.0f} steps/s), "
                        f"{self.commands.accepted} commands accepted, {self.faults.total()} rejected, "
                        f"{self.commands.clamped} clamped"
+                       + (f"; joint torques: {self.streams.torques.gate.accepted} accepted, "
+                          f"{self.streams.torques.gate.faults.total()} rejected, {self.streams.torques.gate.clamped} "
+                          f"clamped" if self.streams.torques is not None else "")
                        + (f"; realtime: {self.commands.late} late, overruns {self.overruns}, watchdog trips "
                           f"{self.watchdog_trips}, on time (<= {ON_TIME_US:g} us) "
                           f"{100 * self.lateness_us.fraction_at_most(ON_TIME_US):.2f}%, period p50/p99/max "
@@ -362,6 +396,7 @@ class Plant(PiezoNode):
             "command_timeout_s": self.timeout,
             "last_command_step": "none" if self.commands.last_step is None else self.commands.last_step,
             "input_path": self.inputs.path,
+            **self.streams.diagnostics(),
         }
         for kind in ("wrong_length", "nan", "inf", "stale", "unsolicited", "undecodable"):
             values[f"rejected_{kind}"] = self.faults.counts.get(f"rejected_{kind}", 0)

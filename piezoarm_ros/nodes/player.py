@@ -31,6 +31,10 @@ sequence::
     piezoarm replay runs/controlled --topics /piezoarm/piezo_voltages \\
         --lockstep-with /piezoarm/state
 
+With several topics each trigger publishes the next message of every one of them (the i-th
+of each together): ``--topics /piezoarm/piezo_voltages /piezoarm/joint_torques`` replays both
+command streams of a hybrid run, step by step.
+
 The plant sees the replay as its controller (a publisher on ``piezo_voltages``, a subscriber on
 ``state``). Without ``--loop`` the replay ends after the last recorded message;
 ``--lockstep-timeout`` ends it with an error when no trigger came for that long. ``--clock``
@@ -49,6 +53,7 @@ import argparse
 import sys
 import threading
 import time
+from collections import deque
 from collections.abc import Iterator, Sequence
 from pathlib import Path
 from typing import IO, Any
@@ -194,28 +199,41 @@ class Player:
         self._pending += 1
         self._last_trigger = time.monotonic()
 
+    def _groups(self) -> Iterator[list[BagMessage]]:
+        """The messages in groups of one per replayed topic, each topic's in recorded order
+        (the i-th of every topic together: with several command streams, step ``k``'s voltages
+        and torques); what is left at the end, a message per topic that still has one."""
+        queues: dict[str, deque[BagMessage]] = {name: deque() for name in self.topic_names}
+        for message in self._messages():
+            queues[message.topic].append(message)
+            if all(queues.values()):
+                yield [q.popleft() for q in queues.values()]
+        while any(queues.values()):
+            yield [q.popleft() for q in queues.values() if q]
+
     def play_lockstep(self) -> float:
-        """Publish the next message each time one arrives on ``lockstep_with``; end after the
-        last one (without ``--loop``)."""
+        """Publish the next group of messages (one per replayed topic, :meth:`_groups`) each time
+        one arrives on ``lockstep_with``; end after the last one (without ``--loop``)."""
         trigger = self._subscribe_trigger()
         if trigger is None:
             return 0.0
         timeout = self.options.lockstep_timeout_s
         t0 = time.monotonic()
         self._last_trigger = t0
-        messages = self._messages()
+        messages = self._groups()
         upcoming = next(messages, None)
         while upcoming is not None and not self.stop.is_set():
             self._executor.spin_once(timeout_sec=SLEEP_SLICE_S)
             while self._pending > 0 and upcoming is not None:
                 self._pending -= 1
-                self._publish_clock(upcoming.log_time_ns + self.loops * self.span_ns)
-                self._publish(upcoming)
+                self._publish_clock(upcoming[0].log_time_ns + self.loops * self.span_ns)
+                for message in upcoming:
+                    self._publish(message)
                 upcoming = next(messages, None)
                 if upcoming is None:
                     self.loops += 1
                     if self.options.loop:
-                        messages = self._messages()
+                        messages = self._groups()
                         upcoming = next(messages, None)
             if upcoming is not None and timeout and time.monotonic() - self._last_trigger > timeout:
                 raise PiezoarmError(
