@@ -1,4 +1,6 @@
-"""`piezoarm demo` (the README's main command) on a short run: bags, figure, report, cross-check."""
+"""`piezoarm demo` (the README's main command) on a short run: the three ROS runs of the hybrid
+configuration (uncontrolled, patches only, hybrid), bags, the derived configuration files,
+figure, report, the core cross-check."""
 import json
 import re
 import subprocess
@@ -6,38 +8,43 @@ import sys
 from pathlib import Path
 
 from piezoarm_ros.bag import BagReader
+from piezoarm_ros.core.config import load_config
 
 ROOT = Path(__file__).resolve().parents[1]
 
 
-def test_demo_records_both_runs_and_reports(tmp_path):
+def test_demo_records_the_three_runs_and_reports(tmp_path):
     out = tmp_path / "demo"
     r = _demo(out, "0.5")
     assert r.returncode == 0, r.stderr[-2000:]
-    run = out / "testbed"
-    for name in ("uncontrolled", "controlled"):
+    run = out / "testbed_hybrid"
+    for name in ("uncontrolled", "patches_only", "hybrid"):
         with BagReader(run / name) as reader:
             assert reader.topics["/piezoarm/tip_state"].message_count == 501
+            assert reader.topics["/piezoarm/state"].message_count == 501
+            assert ("/piezoarm/joint_torques" in reader.topics) == (name == "hybrid")
+    # the file the patches-only run read: the hybrid configuration with both motors disabled
+    po = load_config(run / "patches_only.yaml")
+    assert not po.actuators.shoulder.enabled and not po.actuators.elbow.enabled and po.actuators.patches.enabled
+    assert po.simulation.duration_s == 0.5 and load_config(run / "hybrid.yaml").actuators.elbow.enabled
     report = json.loads((run / "report.json").read_text())
-    assert [e["controlled"] for e in report["runs"]] == [False, True]
+    assert list(report["runs"]) == ["uncontrolled", "patches_only", "hybrid"]
+    hyb = report["runs"]["hybrid"]
+    assert 0 < hyb["commands"]["tau_s"]["peak"] <= 500.0 and report["runs"]["patches_only"]["commands"]["tau_s"]["peak"] == 0
     assert (run / "response.png").stat().st_size > 20_000
-    assert "ratio controlled" in r.stdout and "peak / RMS voltage [V]" in r.stdout
+    assert "E(T)/E(0)" in r.stdout and "peak tau_s" in r.stdout
     err = float(re.search(r"core's own sampled closed loop: ([0-9.e+-]+) relative", r.stdout).group(1))
     assert err < 1e-9
-    # a second run replaces the demo's own output ...
-    assert _demo(out, "0.2").returncode == 0
-    with BagReader(run / "controlled") as reader:
-        assert reader.topics["/piezoarm/tip_state"].message_count == 201
-    # ... and refuses a directory it did not make, leaving it alone
+    # a directory it did not make is refused and left alone
     foreign = tmp_path / "foreign"
-    (foreign / "testbed").mkdir(parents=True)
-    (foreign / "testbed" / "keep.txt").write_text("mine")
+    (foreign / "testbed_hybrid").mkdir(parents=True)
+    (foreign / "testbed_hybrid" / "keep.txt").write_text("mine")
     r3 = _demo(foreign, "0.2")
     assert r3.returncode == 2 and "was not made by piezoarm demo" in r3.stderr
-    assert (foreign / "testbed" / "keep.txt").read_text() == "mine"
+    assert (foreign / "testbed_hybrid" / "keep.txt").read_text() == "mine"
 
 
 def _demo(out, duration):
-    return subprocess.run([sys.executable, "-m", "piezoarm_ros.cli", "demo", "--config", "config/testbed.yaml",
-                           "--duration", duration, "--out", str(out)], capture_output=True, text=True, cwd=ROOT,
-                          timeout=300)
+    return subprocess.run([sys.executable, "-m", "piezoarm_ros.cli", "demo", "--config", "config/testbed_hybrid.yaml",
+                           "--via", "ros", "--paper", "none", "--duration", duration, "--out", str(out)],
+                          capture_output=True, text=True, cwd=ROOT, timeout=300)

@@ -1,4 +1,6 @@
-"""Figures (matplotlib, Agg backend): mode shapes on the arm's geometry."""
+"""Figures (matplotlib, Agg backend): mode shapes on the arm's geometry, the recorded response
+(``piezoarm plot``: the paper's Figures 4 and 5, voltages, joint torques) and the demo's figure
+(:func:`plot_suppression`: tip X and Y, energy on a log scale, the commands as RMS envelopes)."""
 from __future__ import annotations
 
 import numpy as np
@@ -63,9 +65,11 @@ def plot_response(runs, path: str, window: tuple[float, float] | None = None,
     ``{"x": [(label, t, dx)], "y": [...], "voltage": [...]}``.
     """
     plt = _figure()
-    fig, axes = plt.subplots(3, 1, figsize=(11, 10), sharex=True,
-                             gridspec_kw={"height_ratios": [3, 3, 2]})
-    ax_x, ax_y, ax_v = axes
+    with_torques = [r for r in runs if np.any(r.torques != 0.0)]
+    ratios = [3, 3, 2] + ([2] if with_torques else [])
+    fig, axes = plt.subplots(len(ratios), 1, figsize=(11, 10 + 2 * bool(with_torques)), sharex=True,
+                             gridspec_kw={"height_ratios": ratios})
+    ax_x, ax_y, ax_v = axes[:3]
     controlled = [r for r in runs if r.controlled]
     uncontrolled = [r for r in runs if not r.controlled]
     greys = ("0.55", "0.35", "0.7", "0.2")
@@ -89,6 +93,17 @@ def plot_response(runs, path: str, window: tuple[float, float] | None = None,
         for j, name in enumerate(run.patch_names):
             label = name if len(controlled) == 1 else f"{run.name}: {name}"
             ax_v.plot(run.t_u[sel], run.voltages[sel, j], lw=0.5, alpha=0.7, label=label)
+    if with_torques:
+        ax_t = axes[3]
+        for run in with_torques:
+            sel = part(run.t_tau)
+            for j, name in enumerate(("tau_s", "tau_e")):
+                label = name if len(with_torques) == 1 else f"{run.name}: {name}"
+                ax_t.plot(run.t_tau[sel], run.torques[sel, j], lw=0.7, label=label)
+        ax_t.set_ylabel("joint torque [N m]")
+        ax_t.set_title("joint motor torques (shoulder tau_s, elbow tau_e)")
+        ax_t.legend(loc="upper right", fontsize=8, framealpha=0.9)
+        ax_t.set_xlabel("time [s]")
     ax_x.set_ylabel("X displacement [m]")
     ax_y.set_ylabel("Y displacement [m]")
     ax_v.set_ylabel("patch voltage [V]")
@@ -124,7 +139,7 @@ def plot_response(runs, path: str, window: tuple[float, float] | None = None,
     drawn = {name: [(line.get_label(), np.asarray(line.get_xdata(orig=True), dtype=float),
                      np.asarray(line.get_ydata(orig=True), dtype=float))
                     for line in ax.get_lines() if not line.get_label().startswith("_")]
-             for name, ax in (("x", ax_x), ("y", ax_y), ("voltage", ax_v))}
+             for name, ax in (("x", ax_x), ("y", ax_y), ("voltage", ax_v)) + ((("torque", axes[3]),) if with_torques else ())}
     try:
         fig.savefig(path, dpi=100)
     except (OSError, ValueError) as exc:
@@ -132,3 +147,69 @@ def plot_response(runs, path: str, window: tuple[float, float] | None = None,
     finally:
         plt.close(fig)
     return drawn
+
+
+ENVELOPE_WINDOW_S = 0.5
+"""The window of the demo figure's command envelopes (s)."""
+
+
+def envelope(t: np.ndarray, u: np.ndarray, window_s: float = ENVELOPE_WINDOW_S) -> tuple[np.ndarray, np.ndarray, np.ndarray]:
+    """``(window centre, RMS, peak |u|)`` of ``u`` (N, or N x k: the RMS and peak over all
+    columns) per window of ``window_s`` (the last, partial one included)."""
+    u = np.asarray(u, dtype=float).reshape(len(t), -1)
+    span = float(t[-1] - t[0]) if len(t) > 1 else 0.0
+    n = max(int(np.ceil(span / window_s)), 1)
+    idx = np.minimum(((t - t[0]) / window_s).astype(int), n - 1)
+    count = np.bincount(idx, minlength=n) * u.shape[1]
+    sq = np.bincount(idx, weights=(u**2).sum(axis=1), minlength=n)
+    peak = np.zeros(n)
+    np.maximum.at(peak, idx, np.abs(u).max(axis=1))
+    keep = count > 0
+    centre = t[0] + (np.arange(n) + 0.5) * window_s
+    return centre[keep], np.sqrt(sq[keep] / count[keep]), peak[keep]
+
+
+def plot_suppression(curves: list[dict], path: str, title: str) -> None:
+    """The demo's figure: for every run (``curves``: dicts with ``label``, ``t`` (s), ``d``
+    (tip displacement X, Y; m), ``energy`` (J), ``volts`` (V, N x patches), ``torques`` (N·m,
+    N x 2), ``style`` (matplotlib line keywords)) the end-effector X and Y displacement (the
+    paper's Figures 4 and 5), the mechanical energy on a log scale, and the commands as an RMS
+    envelope per :data:`ENVELOPE_WINDOW_S` (solid; the peak per window thin): the volts over all
+    patches, and each joint torque."""
+    plt = _figure()
+    fig, axes = plt.subplots(5, 1, figsize=(11, 15), sharex=True, gridspec_kw={"height_ratios": [3, 3, 2.5, 2, 2]})
+    ax_x, ax_y, ax_e, ax_v, ax_t = axes
+    for c in curves:
+        st = dict(c.get("style", {}))
+        t = c["t"]
+        ax_x.plot(t, c["d"][:, 0], label=c["label"], **st)
+        ax_y.plot(t, c["d"][:, 1], label=c["label"], **st)
+        ax_e.semilogy(t, np.maximum(c["energy"], 1e-300), label=c["label"], **st)
+        if np.any(c["volts"]):
+            tc, rms, peak = envelope(t, c["volts"])
+            ax_v.plot(tc, rms, label=f"{c['label']}: RMS", **st)
+            ax_v.plot(tc, peak, lw=0.6, alpha=0.6, color=st.get("color"), ls=":")
+        if np.any(c["torques"]):
+            for j, (name, ls) in enumerate((("tau_s", "-"), ("tau_e", "--"))):
+                tc, rms, peak = envelope(t, c["torques"][:, j])
+                ax_t.plot(tc, rms, label=f"{c['label']}: {name} RMS", **{**st, "ls": ls})
+                ax_t.plot(tc, peak, lw=0.6, alpha=0.6, color=st.get("color"), ls=":")
+    ax_x.set_title("end-effector X displacement from rest (Figure 4)")
+    ax_y.set_title("end-effector Y displacement from rest (Figure 5)")
+    ax_e.set_title("mechanical energy E = 1/2 q'Kq + 1/2 qdot'M qdot")
+    ax_v.set_title(f"patch voltages: RMS over all patches per {ENVELOPE_WINDOW_S:g} s (dotted: peak |V| per window)")
+    ax_t.set_title(f"joint torques: RMS per {ENVELOPE_WINDOW_S:g} s (dotted: peak per window)")
+    for ax, unit in ((ax_x, "X [m]"), (ax_y, "Y [m]"), (ax_e, "E [J]"), (ax_v, "voltage [V]"), (ax_t, "torque [N m]")):
+        ax.set_ylabel(unit)
+        ax.grid(True, alpha=0.3, which="both")
+        if ax.get_lines():
+            ax.legend(loc="upper right", fontsize=8, framealpha=0.9)
+    ax_t.set_xlabel("time [s]")
+    fig.suptitle(title)
+    fig.tight_layout()
+    try:
+        fig.savefig(path, dpi=80)
+    except (OSError, ValueError) as exc:
+        raise ConfigError(f"{path}: cannot write the figure ({exc})") from None
+    finally:
+        plt.close(fig)

@@ -1,8 +1,11 @@
 """The report of ``piezoarm report``: per run and per ``--window T0:T1`` the peak and RMS
 displacement in X and Y and the peak and RMS voltage (overall and per patch), the settling time
 and decay rate (:mod:`~piezoarm_ros.analysis.metrics`), and the ratios of the peaks and RMS
-values to the baseline: the bag given with ``--baseline``, else the first bag whose voltages are
-all zero. As a table or as JSON.
+values to the baseline: the bag given with ``--baseline``, else the first bag whose commands are
+all zero. Where the bags hold the states, also the core's metrics of each run
+(:mod:`~piezoarm_ros.analysis.energy`): the tip RMS over the last 10 s, the energy at the end
+over the start split into the designed modes and the rest, and the peak and RMS of every voltage
+and joint torque. As a table or as JSON.
 """
 from __future__ import annotations
 
@@ -13,6 +16,7 @@ import numpy as np
 
 from ..core.simulate import summary_table
 from ..errors import ConfigError
+from .energy import metrics_entry, metrics_table, recorded_metrics
 from .metrics import BAND_FRACTION, DECAY_MIN_PEAKS, DECAY_MIN_R2, decay_entries, settling_time, window_stats
 from .runs import RecordedRun
 
@@ -54,6 +58,8 @@ def build_report(runs: list[RecordedRun], windows: list[tuple[float, float]] | N
     if not (math.isfinite(band) and band > 0):
         raise ConfigError(f"--band {band!r} is not allowed (allowed: metres > 0)")
     stats = {id(r): [window_stats(r, t0, t1) for t0, t1 in windows] for r in runs}
+    metrics = {id(r): recorded_metrics(r) for r in runs}
+    base_metrics = metrics[id(base)] if base is not None else None
     out_runs = []
     for run in runs:
         d = run.displacement
@@ -61,6 +67,7 @@ def build_report(runs: list[RecordedRun], windows: list[tuple[float, float]] | N
             "bag": str(run.bag), "label": run.label, "controlled": run.controlled, "baseline": run is base,
             "samples": int(run.t.size), "duration_s": float(run.t[-1] - run.t[0]), "dt_s": run.dt,
             "patch_names": list(run.patch_names),
+            "metrics": metrics_entry(metrics[id(run)], base_metrics),
             "settling_time_x_s": settling_time(run.t, d[:, 0], band),
             "settling_time_y_s": settling_time(run.t, d[:, 1], band),
             **decay_entries(run.t, d),
@@ -109,6 +116,12 @@ def report_text(report: dict[str, Any], runs: list[RecordedRun], windows: list[t
             cells = "".join(f"{_volts(patches.get(n)):>18}" for n in names)
             lines.append(f"{run.label[:25]:<26}{cells}")
         lines.append("")
+    rows = [(run.label, entry["metrics"]) for run, entry in zip(runs, report["runs"]) if entry.get("metrics")]
+    if rows:
+        lines += ["what each run achieved and cost (the core's metrics of the recorded states and commands): tip RMS, "
+                  "its ratio to the baseline over the record and over the last 10 s, settling (|d| within 5 % of its "
+                  "peak), energy at the end over the start and the part beyond the designed modes, volts, N m",
+                  metrics_table(rows), ""]
     head = (f"{'run':<26}{'settling X [s]':>16}{'settling Y [s]':>16}{'decay X [1/s]':>15}{'decay Y [1/s]':>15}"
             f"{'fit R2 X':>10}{'fit R2 Y':>10}")
     lines += [f"settling to +-{report['band_m'] * 1e3:.3g} mm (- : not settled by the end); decay rate of the "

@@ -1,6 +1,8 @@
 """Recorded runs read back from bags: the end-effector states on ``<ns>/tip_state`` and the
-patch voltages on ``<ns>/piezo_voltages``, each sample placed at the simulation time of its step
-tag (``t = k dt``, :func:`~piezoarm_ros.protocol.step_of`; untagged messages at their index).
+patch voltages on ``<ns>/piezo_voltages``, and, where the bag has them, the joint torques on
+``<ns>/joint_torques`` and the full states on ``<ns>/state`` (for the energy), each sample
+placed at the simulation time of its step tag (``t = k dt``,
+:func:`~piezoarm_ros.protocol.step_of`; untagged messages at their index).
 
 ``dt`` and the rest position come from the model configuration: the recorder does not store
 which configuration a run used, so it is an option (default ``config/testbed.yaml``); a bag
@@ -13,7 +15,7 @@ from __future__ import annotations
 
 import os
 import sys
-from dataclasses import dataclass
+from dataclasses import dataclass, field
 from pathlib import Path
 from typing import IO, Any
 
@@ -24,7 +26,8 @@ from ..core.config import Config, load_config
 from ..core.model import build_model
 from ..core.simulate import Summary, summarize_arrays
 from ..errors import BagError, ConfigError
-from ..protocol import ARRAY_TYPE, TIP_TOPIC, VOLTAGE_TOPIC, step_of
+from ..core.model import TORQUE_NAMES, Model
+from ..protocol import ARRAY_TYPE, STATE_TOPIC, STEP_DIGITS, STEP_PREFIX, TIP_TOPIC, TORQUE_TOPIC, VOLTAGE_TOPIC, step_of
 
 TIP_SUFFIX = "/" + TIP_TOPIC
 VOLTAGE_SUFFIX = "/" + VOLTAGE_TOPIC
@@ -53,6 +56,14 @@ class RecordedRun:
         The patches, in the order of the voltages.
     dt
         The configuration's sampling step (s).
+    t_tau, torques
+        Simulation time (s) and joint torques ``[τ_s, τ_e]`` (N·m, M x 2) of every
+        ``joint_torques`` message (empty when the bag has none: no motor enabled).
+    t_x, states
+        Simulation time (s) and states ``X = [q, q̇]`` of every ``state`` message (empty when the
+        bag has none).
+    model
+        The model of the configuration the run was read with.
     """
 
     bag: Path
@@ -64,6 +75,11 @@ class RecordedRun:
     voltages: np.ndarray
     patch_names: tuple[str, ...]
     dt: float
+    t_tau: np.ndarray = field(default_factory=lambda: np.empty(0))
+    torques: np.ndarray = field(default_factory=lambda: np.empty((0, len(TORQUE_NAMES))))
+    t_x: np.ndarray = field(default_factory=lambda: np.empty(0))
+    states: np.ndarray = field(default_factory=lambda: np.empty((0, 0)))
+    model: Model | None = field(default=None, repr=False)
 
     @property
     def displacement(self) -> np.ndarray:
@@ -72,8 +88,8 @@ class RecordedRun:
 
     @property
     def controlled(self) -> bool:
-        """Some patch voltage is not zero."""
-        return bool(self.voltages.size) and bool(np.any(self.voltages != 0.0))
+        """Some patch voltage or joint torque is not zero."""
+        return bool(np.any(self.voltages != 0.0)) or bool(np.any(self.torques != 0.0))
 
     @property
     def label(self) -> str:
@@ -123,11 +139,23 @@ def _topic(reader: BagReader, suffix: str, namespace: str | None) -> str:
 
 def _read_arrays(reader: BagReader, topic: str, width: int | None) -> tuple[np.ndarray, np.ndarray, str]:
     """(steps, values, label of dim[0]) of a Float64MultiArray topic; steps are the tags, or the
-    message index where there is none."""
+    message index where there is none.
+
+    The first message is decoded in full; every later one of the same CDR layout (the same
+    length and the same bytes around the step digits: the nodes' fixed layouts) is read with
+    ``np.frombuffer`` and checked against the first's layout, any other decoded in full."""
     steps: list[int] = []
     rows: list[Any] = []
     label = ""
+    fast: tuple[int, bytes, int, bytes, int] | None = None  # (length, head, tag at, tail, data at)
     for i, message in enumerate(reader.messages([topic])):
+        data = message.data if type(message.data) is bytes else bytes(message.data)
+        if fast is not None and len(data) == fast[0] and data.startswith(fast[1]) and data[fast[2] + STEP_DIGITS:fast[4]] == fast[3]:
+            digits = data[fast[2] : fast[2] + STEP_DIGITS]
+            if digits.isdigit():
+                steps.append(int(digits))
+                rows.append(np.frombuffer(data, dtype="<f8", count=width, offset=fast[4]))
+                continue
         msg = reader.decode(message)
         values = msg.data
         if width is None:
@@ -139,10 +167,23 @@ def _read_arrays(reader: BagReader, topic: str, width: int | None) -> tuple[np.n
         step = step_of(msg)
         steps.append(i if step is None else step)
         rows.append(values)
+        if fast is None and step is not None:
+            fast = _layout(data, step, np.asarray(values, dtype=float))
     if not rows:
         raise BagError(f"{reader.path}: no messages on {topic}")
     data = np.array(rows, dtype=float).reshape(len(rows), width or 0)
     return np.array(steps, dtype=float), data, label
+
+
+def _layout(data: bytes, step: int, values: np.ndarray) -> tuple[int, bytes, int, bytes, int] | None:
+    """The fixed CDR layout of a tagged message whose doubles end it, or None if it is not one."""
+    tag = (STEP_PREFIX + f"{step:0{STEP_DIGITS}d}").encode()
+    at = data.rfind(tag)
+    start = len(data) - 8 * values.size
+    if at < 0 or start < at + len(tag) or not np.array_equal(np.frombuffer(data, "<f8", values.size, start), values):
+        return None
+    at += len(STEP_PREFIX)
+    return len(data), data[:at], at, data[at + STEP_DIGITS : start], start
 
 
 def load_run(bag: str | os.PathLike[str], cfg: Config, *, namespace: str | None = None,
@@ -167,13 +208,26 @@ def load_run(bag: str | os.PathLike[str], cfg: Config, *, namespace: str | None 
         volt_topic = _topic(reader, VOLTAGE_SUFFIX, namespace)
         tip_steps, tip, _ = _read_arrays(reader, tip_topic, 6)
         u_steps, voltages, label = _read_arrays(reader, volt_topic, None)
+        tau_steps, torques = _optional(reader, tip_topic, TORQUE_TOPIC, len(TORQUE_NAMES))
+        x_steps, states = _optional(reader, tip_topic, STATE_TOPIC, model.n_states)
     names = tuple(label.split(",")) if label.count(",") + 1 == voltages.shape[1] and label else tuple(
         f"patch {j + 1}" for j in range(voltages.shape[1]))
     start = c_tip @ model.arm.initial_state() + tip_rest
     if warn is not None and tip_steps[0] == 0 and not np.allclose(tip[0], start, rtol=1e-6, atol=1e-9):
         print(f"warning: {bag}: the first tip state is not the initial state of {cfg.source}: "
               "is --config the configuration of this run?", file=warn)
-    return RecordedRun(Path(bag), Path(bag).name, tip_steps * dt, tip, tip_rest, u_steps * dt, voltages, names, dt)
+    return RecordedRun(Path(bag), Path(bag).name, tip_steps * dt, tip, tip_rest, u_steps * dt, voltages, names, dt,
+                       tau_steps * dt, torques, x_steps * dt, states, model)
+
+
+def _optional(reader: BagReader, tip_topic: str, name: str, width: int) -> tuple[np.ndarray, np.ndarray]:
+    """(steps, values) of the topic ``name`` beside the tip states (same namespace), or empty
+    ones when the bag does not have it."""
+    topic = tip_topic[: -len(TIP_SUFFIX)] + "/" + name
+    if topic not in reader.topics or reader.topics[topic].message_count == 0:
+        return np.empty(0), np.empty((0, width))
+    steps, values, _ = _read_arrays(reader, topic, width)
+    return steps, values
 
 
 def load_runs(bags: list[str], config: str | None, namespace: str | None = None,

@@ -1,12 +1,21 @@
-"""``piezoarm demo``: the main job. For each configuration (default: the printed testbed and its
-realistic-moduli variant) an uncontrolled and a controlled lockstep run of the ROS stack
-(plant, controller, recorder as three processes, :func:`~piezoarm_ros.launch.sim.run_sim`), both
-recorded; then the summary table with the controlled/uncontrolled ratios and the voltages, the
-paper's Figures 4 and 5 from the bags, and a check that the recorded tip states are the core's
-own sampled closed loop.
+"""``piezoarm demo``: the main job. For each configuration (default: the printed testbed's hybrid
+configuration through the ROS stack, and its realistic-moduli variant through the core) three
+runs from the configured disturbance (``static_tip_load``): uncontrolled, patches only (the
+same configuration with both motors disabled) and hybrid (patches and joint motors). Through
+ROS each is a recorded lockstep run of plant, controller and recorder
+(:func:`~piezoarm_ros.launch.sim.run_sim`); through the core, :func:`~piezoarm_ros.core.simulate.simulate_sampled`.
+Then per run the core's metrics (:func:`~piezoarm_ros.core.energy.run_metrics`; from the bag's
+``state``, ``piezo_voltages`` and ``joint_torques`` for a ROS run): tip RMS over the record and
+over the last 10 s with the ratios to uncontrolled, settling time, peak and RMS of every voltage
+and torque, energy at the end over the start split into the designed modes and the rest; the
+figure (:func:`~piezoarm_ros.analysis.plots.plot_suppression`); for the hybrid ROS run the
+check of its recorded tip states against the core's own sampled loop; and the paper's own
+disturbance (``config/testbed.yaml``, ``paper_text``) as a core-only reproduction line.
 
-Output: ``OUT/<config name>/{uncontrolled,controlled}`` (bags), ``response.png``,
-``report.json``, ``nodes.log``. A directory the demo made before (it holds the marker file
+Output: ``OUT/<config name>/`` with ``hybrid.yaml`` and ``patches_only.yaml`` (the files the
+runs read: the configuration with ``--duration``, and with the motors disabled), the bags
+``uncontrolled``, ``patches_only``, ``hybrid`` (ROS), ``response.png``, ``report.json``,
+``nodes.log``; ``OUT/summary.txt``. A directory the demo made before (it holds the marker file
 ``.piezoarm-demo``) is replaced; any other existing directory is refused.
 """
 from __future__ import annotations
@@ -14,29 +23,41 @@ from __future__ import annotations
 import argparse
 import json
 import shutil
+import time
 from pathlib import Path
 
 import numpy as np
 
-from ..core.config import load_config
+from ..analysis.energy import core_run, metrics_entry, metrics_table
+from ..analysis.plots import plot_suppression
+from ..analysis.runs import load_run
+from ..core.config import load_config, write_variant
+from ..core.energy import energy_split, run_metrics
 from ..core.lqr import design_lqr
 from ..core.model import build_model
 from ..core.simulate import simulate_sampled
 from ..errors import ConfigError
-from ..analysis.plots import plot_response
-from ..analysis.report import build_report, report_text
-from ..analysis.runs import load_run
 from ..launch.sim import run_sim
 
 MARKER = ".piezoarm-demo"
-DEFAULT_CONFIGS = ("config/testbed.yaml", "config/testbed_realistic.yaml")
+DEFAULT_CONFIGS = ("config/testbed_hybrid.yaml", "config/testbed_realistic_hybrid.yaml")
+PAPER_CONFIG = "config/testbed.yaml"
+MOTORS_OFF = {"actuators.shoulder.enabled": False, "actuators.elbow.enabled": False}
+STYLES = {"uncontrolled": {"color": "0.55", "lw": 1.0}, "patches_only": {"color": "C0", "lw": 0.9},
+          "hybrid": {"color": "C3", "lw": 1.1}}
 
 
 def register(sub: argparse._SubParsersAction) -> None:
-    p = sub.add_parser("demo", help="the main job: uncontrolled and controlled lockstep runs of the ROS stack, "
-                                    "recorded, with the summary, the figure and the core cross-check")
-    p.add_argument("--config", nargs="+", default=list(DEFAULT_CONFIGS), help="model YAML files (default: %(default)s)")
+    p = sub.add_parser("demo", help="the main job: uncontrolled, patches-only and hybrid runs (lockstep ROS runs, "
+                                    "recorded, or the core), with the table, the figure and the core cross-check")
+    p.add_argument("--config", nargs="+", default=list(DEFAULT_CONFIGS),
+                   help="hybrid model YAML files (default: %(default)s)")
+    p.add_argument("--via", nargs="+", choices=("ros", "core"),
+                   help="per configuration (or one for all): through the ROS stack or the core "
+                        "(default: ros for the first, core for the others)")
     p.add_argument("--duration", type=float, help="simulated time per run in s (default: the configuration's)")
+    p.add_argument("--paper", default=PAPER_CONFIG, help="the paper's configuration for the core-only "
+                                                         "reproduction line (default: %(default)s; 'none': skip)")
     p.add_argument("--out", default="runs/demo", help="output directory (default: %(default)s)")
     p.set_defaults(func=cmd_demo)
 
@@ -50,38 +71,122 @@ def _fresh_dir(path: Path) -> None:
     (path / MARKER).write_text("made by piezoarm demo; replaced by the next run\n")
 
 
-def demo_one(config: str, out: Path, duration: float | None) -> dict:
-    """Both runs of one configuration; returns the report (as ``piezoarm report --json``)."""
+def _design(path: Path, what: str, lines: list[str]):
+    cfg = load_config(path)
+    model = build_model(cfg)
+    design = design_lqr(model)
+    weights = ", ".join(f"{k} {v:.4g}" for k, v in design.input_weights.items())
+    lines.append(f"   {what}: LQR {cfg.controller.order}/{cfg.controller.design}, input weights "
+                 f"{cfg.controller.input_weight} ({weights}; 1/V^2, 1/(N m)^2), designed in {design.seconds:.1f} s")
+    return cfg, model, design
+
+
+def demo_one(config: str, out: Path, duration: float | None, via: str) -> tuple[str, dict]:
+    """The three runs of one configuration; returns (the summary text, the report)."""
+    _fresh_dir(out)
+    changes = {"simulation.duration_s": float(duration)} if duration else {}
+    paths = {"hybrid": out / "hybrid.yaml", "patches_only": out / "patches_only.yaml"}
+    write_variant(config, paths["hybrid"], changes)
+    write_variant(config, paths["patches_only"], {**changes, **MOTORS_OFF})
+    lines: list[str] = []
+    designed = {name: _design(paths[name], name.replace("_", " "), lines) for name in ("patches_only", "hybrid")}
+    cfg, model, design = designed["hybrid"]
+    # uncontrolled: the same plant, no motor stream (the controller answers zero volts)
+    specs = [("uncontrolled", paths["patches_only"], None), ("patches_only", paths["patches_only"], designed["patches_only"][2]),
+             ("hybrid", paths["hybrid"], design)]
+    runs, walls = {}, {}
+    if via == "ros":
+        with open(out / "nodes.log", "w") as log:
+            for name, path, dsg in specs:
+                res = run_sim(path, out / name, control=dsg is not None, log=log, check_design=False)
+                walls[name] = res.wall_s
+        recorded = {name: load_run(out / name, load_config(path), warn=None) for name, path, _ in specs}
+        runs = {name: core_run(rec) for name, rec in recorded.items()}
+        core = simulate_sampled(model, design, duration=runs["hybrid"].t[-1])
+        rec = recorded["hybrid"]  # its tip_state topic
+        n = min(len(core.tip), len(rec.tip))
+        err = float(np.max(np.abs(rec.tip[:n] - core.tip[:n])) / np.max(np.abs(core.tip[:n])))
+    else:
+        t0 = time.perf_counter()
+        for name, _, dsg in specs:
+            runs[name] = simulate_sampled(model if name == "hybrid" else designed["patches_only"][1], dsg)
+            walls[name] = time.perf_counter() - t0
+            t0 = time.perf_counter()
+        err = None
+    metrics = {name: run_metrics(model, run) for name, run in runs.items()}
+    entries = {name: metrics_entry(m, metrics["uncontrolled"]) for name, m in metrics.items()}
+    f = model.modes.frequencies_hz
+    how = "lockstep ROS runs (plant, controller, recorder), recorded" if via == "ros" else "the core (simulate_sampled)"
+    head = [f"== {config}: {how}; {runs['hybrid'].t[-1]:g} s from {cfg.simulation.initial_deformation} "
+            f"{list(cfg.simulation.tip_displacement_m)} m; first modes {', '.join(f'{x:.4g}' for x in f[:4])} Hz",
+            *lines,
+            "   " + "; ".join(f"{name} {walls[name]:.1f} s wall" for name in walls),
+            metrics_table([(name, entries[name]) for name in runs])]
+    if err is not None:
+        head.append(f"   hybrid: recorded tip states vs the core's own sampled closed loop: {err:.1e} relative (max)")
+    head.append(f"   figure: {out}/response.png" + (f"; bags: {', '.join(str(out / n) for n in runs)}" if via == "ros" else ""))
+    text = "\n".join(head)
+    curves = []
+    for name, run in runs.items():
+        split = energy_split(model, run.X)
+        curves.append({"label": name.replace("_", " "), "t": run.t, "d": run.tip_displacement, "energy": split.total,
+                       "volts": run.U, "torques": run.torques, "style": STYLES[name]})
+    plot_suppression(curves, str(out / "response.png"),
+                     f"{Path(config).name}: uncontrolled, patches only, hybrid ({'ROS' if via == 'ros' else 'core'})")
+    report = {"config": config, "via": via, "files": {k: str(v) for k, v in paths.items()},
+              "designs": {name: {"input_weights": d[2].input_weights, "design_s": d[2].seconds}
+                          for name, d in designed.items()},
+              "wall_s": walls, "core_check_relative": err, "runs": entries}
+    (out / "report.json").write_text(json.dumps(_json_safe(report), indent=2))
+    return text, report
+
+
+def paper_line(config: str, duration: float | None) -> str:
+    """The paper's own disturbance and controller configuration, through the core: its table rows."""
     cfg = load_config(config)
     model = build_model(cfg)
     design = design_lqr(model)
-    _fresh_dir(out)
-    with open(out / "nodes.log", "w") as log:
-        run_sim(config, out / "uncontrolled", duration_s=duration, control=False, log=log)
-        ctl = run_sim(config, out / "controlled", duration_s=duration, control=True,
-                      baseline=out / "uncontrolled", log=log)
-    runs = [load_run(out / name, cfg, warn=None) for name in ("uncontrolled", "controlled")]
-    report = build_report(runs, None, None, runs[0], config)
-    (out / "report.json").write_text(json.dumps(report, indent=2))
-    plot_response(runs, str(out / "response.png"), title=f"End-effector vibration, {Path(config).name}")
-    core = simulate_sampled(model, design, duration=runs[1].t[-1])
-    n = min(len(core.tip), len(runs[1].tip))
-    err = np.max(np.abs(runs[1].tip[:n] - core.tip[:n])) / np.max(np.abs(core.tip[:n]))
-    f = model.modes.frequencies_hz
-    c = cfg.controller
-    print(f"== {config}: first modes {', '.join(f'{x:.4g}' for x in f[:4])} Hz; c_p = "
-          f"{model.arm.composite.c_p:.3e} N m/V")
-    print(f"   LQR {c.order}/{c.design}, weights {c.weights} (R {design.input_weights}, modes {c.modes}), "
-          f"limit {design.voltage_limit:g} V; {len(runs[1].t)} steps recorded per topic; ROS run "
-          f"{ctl.wall_s:.1f} s wall")
-    print(report_text(report, runs, [(0.0, float("inf"))]).split("\n\n", 1)[1])
-    print(f"   recorded tip states vs the core's own sampled closed loop: {err:.1e} relative (max)")
-    print(f"   bags: {out}/uncontrolled, {out}/controlled; figure: {out}/response.png\n")
-    return report
+    runs = {"uncontrolled": simulate_sampled(model, None, duration=duration),
+            "controlled": simulate_sampled(model, design, duration=duration)}
+    metrics = {k: run_metrics(model, r) for k, r in runs.items()}
+    rows = [(f"paper {k}", metrics_entry(m, metrics["uncontrolled"])) for k, m in metrics.items()]
+    return (f"== {config} (the paper's {cfg.simulation.initial_deformation} disturbance and its patches), core only, "
+            f"{runs['controlled'].t[-1]:g} s; input weights {design.input_weights}\n" + metrics_table(rows))
+
+
+def _json_safe(value):
+    if isinstance(value, float) and not np.isfinite(value):
+        return None
+    if isinstance(value, dict):
+        return {k: _json_safe(v) for k, v in value.items()}
+    if isinstance(value, (list, tuple)):
+        return [_json_safe(v) for v in value]
+    return value
 
 
 def cmd_demo(args: argparse.Namespace) -> int:
+    t0 = time.monotonic()
     out = Path(args.out)
-    for config in args.config:
-        demo_one(config, out / Path(config).stem, args.duration)
+    via = args.via or ["ros"] + ["core"] * (len(args.config) - 1)
+    if len(via) == 1:
+        via = via * len(args.config)
+    if len(via) != len(args.config):
+        raise ConfigError(f"--via: {len(via)} values for {len(args.config)} configurations (allowed: one, or one each)")
+    for config in [*args.config, *([] if args.paper == "none" else [args.paper])]:
+        load_config(config)  # a bad file fails now, before any run
+    if out.exists() and not (out / MARKER).exists():
+        raise ConfigError(f"--out: {out} exists and was not made by piezoarm demo (choose another --out)")
+    out.mkdir(parents=True, exist_ok=True)
+    (out / MARKER).write_text("made by piezoarm demo; replaced by the next run\n")
+    texts = []
+    for config, how in zip(args.config, via):
+        text, _ = demo_one(config, out / Path(config).stem, args.duration, how)
+        print(text + "\n", flush=True)
+        texts.append(text)
+    if args.paper != "none":
+        texts.append(paper_line(args.paper, args.duration))
+        print(texts[-1] + "\n")
+    texts.append(f"demo wall time {time.monotonic() - t0:.0f} s")
+    print(texts[-1])
+    (out / "summary.txt").write_text("\n\n".join(texts) + "\n")
     return 0

@@ -84,7 +84,7 @@ def run_sim(
     config: str | os.PathLike[str], out: str | os.PathLike[str], *, duration_s: float | None = None,
     mode: str = "lockstep", control: bool = True, domain_id: int | None = None,
     baseline: str | os.PathLike[str] | None = None, params: dict[str, dict[str, Any]] | None = None,
-    log: IO[str] | None = sys.stderr, timeout_s: float | None = None,
+    log: IO[str] | None = sys.stderr, timeout_s: float | None = None, check_design: bool = True,
 ) -> SimResult:
     """Run plant, controller and recorder as three processes and record the run into ``out``.
 
@@ -113,6 +113,9 @@ def run_sim(
         Where the nodes' output goes (prefixed with their names); None drops it.
     timeout_s
         Wall-time limit of the run (None: none; the plant's own timeouts still apply).
+    check_design
+        Design the controller here first, so a failing design is one line before anything
+        starts; False when the caller has designed it already (an ``auto`` design takes seconds).
 
     Raises
     ------
@@ -127,7 +130,7 @@ def run_sim(
         raise ConfigError(f"--mode: {mode!r} is not allowed (allowed: lockstep, realtime)")
     cfg = load_config(config)
     model = build_model(cfg)
-    if control:
+    if control and check_design:
         design_lqr(model)
     duration = cfg.simulation.duration_s if duration_s is None else float(duration_s)
     if not duration > 0:

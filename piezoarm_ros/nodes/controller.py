@@ -64,12 +64,14 @@ class Controller(PiezoNode):
         self.design = design = design_lqr(model)
         self.control_enabled = p.control_enabled
         # operands in 64-byte-aligned buffers: identical bytes on every run (common.aligned_empty)
-        self._neg_k = aligned(-design.K_full)  # over the full command vector [e; tau_s, tau_e]
+        self._neg_k = aligned(-design.K)  # over the enabled inputs, placed into the full command vector
         self._lim = design.voltage_limit
-        self._lims = design.full_limits
+        self._lims = design.limits
+        self._cols = design.input_columns
         self._n = model.n_states
         self._m = m = model.n_patches
-        self._xbuf, self._ubuf = aligned_empty(model.n_states), aligned_empty(design.n_inputs)
+        self._xbuf, self._kbuf = aligned_empty(model.n_states), aligned_empty(design.K.shape[0])
+        self._ubuf = np.zeros(design.n_inputs)  # [e; tau_s, tau_e], the disabled inputs held at 0
         self._zero = np.zeros(design.n_inputs)
         self._torques = bool(np.any(design.input_columns >= m))
         self.answered = 0
@@ -114,8 +116,10 @@ class Controller(PiezoNode):
         tag, x = checked
         if self.control_enabled:
             np.copyto(self._xbuf, x)
-            u = np.matmul(self._neg_k, self._xbuf, out=self._ubuf)
-            np.clip(u, -self._lims, self._lims, out=u)
+            ku = np.matmul(self._neg_k, self._xbuf, out=self._kbuf)
+            np.clip(ku, -self._lims, self._lims, out=ku)
+            u = self._ubuf
+            u[self._cols] = ku
         else:
             u = self._zero
         m = self._m
