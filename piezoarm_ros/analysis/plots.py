@@ -140,13 +140,18 @@ def plot_response(runs, path: str, window: tuple[float, float] | None = None,
                      np.asarray(line.get_ydata(orig=True), dtype=float))
                     for line in ax.get_lines() if not line.get_label().startswith("_")]
              for name, ax in (("x", ax_x), ("y", ax_y), ("voltage", ax_v)) + ((("torque", axes[3]),) if with_torques else ())}
+    _save(plt, fig, path, 100)
+    return drawn
+
+
+def _save(plt, fig, path: str, dpi: int) -> None:
+    """Write the figure and close it; :class:`ConfigError` when the file cannot be written."""
     try:
-        fig.savefig(path, dpi=100)
+        fig.savefig(path, dpi=dpi)
     except (OSError, ValueError) as exc:
         raise ConfigError(f"{path}: cannot write the figure ({exc})") from None
     finally:
         plt.close(fig)
-    return drawn
 
 
 ENVELOPE_WINDOW_S = 0.5
@@ -207,9 +212,4 @@ def plot_suppression(curves: list[dict], path: str, title: str) -> None:
     ax_t.set_xlabel("time [s]")
     fig.suptitle(title)
     fig.tight_layout()
-    try:
-        fig.savefig(path, dpi=80)
-    except (OSError, ValueError) as exc:
-        raise ConfigError(f"{path}: cannot write the figure ({exc})") from None
-    finally:
-        plt.close(fig)
+    _save(plt, fig, path, 80)

@@ -30,6 +30,7 @@ import numpy as np
 
 from ..analysis.energy import core_run, metrics_entry, metrics_table
 from ..analysis.plots import plot_suppression
+from ..analysis.report import _clean as json_safe
 from ..analysis.runs import load_run
 from ..core.config import load_config, write_variant
 from ..core.energy import energy_split, run_metrics
@@ -137,7 +138,7 @@ def demo_one(config: str, out: Path, duration: float | None, via: str) -> tuple[
               "designs": {name: {"input_weights": d[2].input_weights, "design_s": d[2].seconds}
                           for name, d in designed.items()},
               "wall_s": walls, "core_check_relative": err, "runs": entries}
-    (out / "report.json").write_text(json.dumps(_json_safe(report), indent=2))
+    (out / "report.json").write_text(json.dumps(json_safe(report), indent=2))
     return text, report
 
 
@@ -152,16 +153,6 @@ def paper_line(config: str, duration: float | None) -> str:
     rows = [(f"paper {k}", metrics_entry(m, metrics["uncontrolled"])) for k, m in metrics.items()]
     return (f"== {config} (the paper's {cfg.simulation.initial_deformation} disturbance and its patches), core only, "
             f"{runs['controlled'].t[-1]:g} s; input weights {design.input_weights}\n" + metrics_table(rows))
-
-
-def _json_safe(value):
-    if isinstance(value, float) and not np.isfinite(value):
-        return None
-    if isinstance(value, dict):
-        return {k: _json_safe(v) for k, v in value.items()}
-    if isinstance(value, (list, tuple)):
-        return [_json_safe(v) for v in value]
-    return value
 
 
 def cmd_demo(args: argparse.Namespace) -> int:
