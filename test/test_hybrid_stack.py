@@ -223,3 +223,79 @@ def test_plant_rejects_bad_torques_clamps_and_waits_for_both_streams(
     assert np.abs(plant.x - x).max() <= 1e-9 * np.abs(x).max()
     plant.destroy_node()
     fake.destroy_node()
+
+
+SILENT = range(300, 800)  # steps the test controller sends no torques for (0.5 s at 1 kHz)
+
+
+def test_realtime_torque_watchdog_zero_torques_while_silent_voltages_go_on(
+        hybrid: tuple[Path, Any, Any], ros_context: Any) -> None:
+    """A realtime plant; an in-process controller answers every state with fixed voltages and
+    torques, but no torques for steps 300-799: the plant applies zero torques once none came for
+    ``command_timeout_s`` (50 ms) and the torques again after, while the voltages never stop
+    (``applied_voltages``, ``applied_torques``: what moved its state)."""
+    from rclpy.node import Node
+    from rclpy.parameter import Parameter
+    from std_msgs.msg import Float64MultiArray
+
+    from piezoarm_ros.nodes.plant import Plant
+    from piezoarm_ros.protocol import STATE_LABEL
+    from piezoarm_ros.ros.qos import stream_qos
+    from piezoarm_ros.ros.spin import make_executor
+    from piezoarm_ros.ros.wire import ArrayWire
+
+    path, model, _ = hybrid
+    m = model.n_patches
+    values = {"config": str(path), "mode": "realtime", "settle_s": 0.0, "duration_s": 1.2}
+    plant = Plant(context=ros_context, parameter_overrides=[Parameter(k, value=v) for k, v in values.items()])
+    plant.housekeeping_s = 0.0
+    volts, taus = np.full(m, 100.0), np.array([50.0, -60.0])
+    ctrl = Node("torque_silent_controller", namespace=NS, context=ros_context)
+    pub_v = ctrl.create_publisher(Float64MultiArray, "piezo_voltages", stream_qos("realtime"))
+    pub_t = ctrl.create_publisher(Float64MultiArray, "joint_torques", stream_qos("realtime"))
+    state_wire, v_wire, t_wire = ArrayWire(STATE_LABEL, model.n_states), ArrayWire("v", m), ArrayWire("t", 2)
+
+    def answer(data: bytes) -> None:
+        tag, _ = state_wire.decode(data)
+        if tag is None:
+            return
+        pub_v.publish(v_wire.encode(tag, volts))
+        if tag not in SILENT:
+            pub_t.publish(t_wire.encode(tag, taus))
+
+    ctrl.create_subscription(Float64MultiArray, "state", answer, stream_qos("realtime", subscriber_newest=True), raw=True)
+    applied: dict[str, dict[int, np.ndarray]] = {"applied_voltages": {}, "applied_torques": {}}
+
+    def keep(into: dict[int, np.ndarray]):
+        def store(data: bytes) -> None:
+            msg_tag, vals = ArrayWire("x", 0).decode(data)
+            into[msg_tag] = vals.copy()
+        return store
+
+    for topic, into in applied.items():
+        ctrl.create_subscription(Float64MultiArray, topic, keep(into), stream_qos("lockstep"), raw=True)
+    ex = make_executor(ros_context)
+    for node in (plant, ctrl):
+        ex.add_node(node)
+    deadline = time.monotonic() + 60
+    while plant.exit_code is None:
+        assert time.monotonic() < deadline, plant.diagnostics_values()
+        plant.spin_pass(ex)
+    n = plant.n_steps
+    deadline = time.monotonic() + 30
+    while min(len(a) for a in applied.values()) < n:
+        assert time.monotonic() < deadline, {k: len(a) for k, a in applied.items()}
+        ex.spin_once(timeout_sec=0.05)
+    tau = np.array([applied["applied_torques"][k] for k in range(n)])
+    v = np.array([applied["applied_voltages"][k] for k in range(n)])
+    zero = ~tau.any(axis=1)
+    held = (tau == taus).all(axis=1)
+    assert (zero | held).all()
+    fired = SILENT.start + int(np.argmax(zero[SILENT.start :]))
+    assert zero[fired] and fired < SILENT.stop - 100 and zero[fired : SILENT.stop].all()
+    assert held[100 : SILENT.start].any() and held[SILENT.stop :].any()
+    assert (v[SILENT.start : SILENT.stop] == volts).all()  # the voltages have their own watchdog: they go on
+    d = plant.diagnostics_values()
+    assert d["torques_watchdog_trips"] >= 1 and d["torques_watchdog"] == "ok" and not plant.streams.voltages.gate.watchdog_fired
+    plant.destroy_node()
+    ctrl.destroy_node()
