@@ -19,6 +19,8 @@ from __future__ import annotations
 
 from typing import Any
 
+from .errors import MessageError
+
 DEFAULT_NAMESPACE = "/piezoarm"
 STATE_TOPIC = "state"
 TIP_TOPIC = "tip_state"
@@ -35,6 +37,9 @@ TIP_LABEL = "x,y,theta,vx,vy,omega"
 STEP_PREFIX = "step="
 STEP_DIGITS = 10
 MODES = ("lockstep", "realtime")
+MALFORMED = -1
+"""The tag :meth:`~piezoarm_ros.ros.wire.ArrayWire.decode` gives a message whose layout or step
+label :func:`step_of` refuses (real tags are ``>= 0``)."""
 
 
 def format_step(step: int | None) -> str:
@@ -42,18 +47,36 @@ def format_step(step: int | None) -> str:
     return "" if step is None else f"{STEP_PREFIX}{step:0{STEP_DIGITS}d}"
 
 
-def parse_step(label: str) -> int | None:
-    """The step of a ``dim[1]`` label made by :func:`format_step`; None for any other label."""
-    if not label.startswith(STEP_PREFIX):
-        return None
-    try:
-        return int(label[len(STEP_PREFIX):])
-    except ValueError:
-        return None
+def parse_step(label: str) -> int:
+    """The step of a ``dim[1]`` label made by :func:`format_step`: exactly :data:`STEP_PREFIX` and
+    :data:`STEP_DIGITS` ASCII digits. Raises :class:`~piezoarm_ros.errors.MessageError` for any
+    other label (``step=abc``, ``step=1e3``, ``step= 5``, ``+5``, non-ASCII digits, another width):
+    a malformed tag, never read as "untagged"."""
+    if len(label) == len(STEP_PREFIX) + STEP_DIGITS and label.startswith(STEP_PREFIX):
+        digits = label[len(STEP_PREFIX):]
+        if digits.isascii() and digits.isdigit():
+            return int(digits)
+    raise MessageError(f"malformed step tag {label[:40]!r}{'...' if len(label) > 40 else ''} (allowed: {STEP_PREFIX!r} and "
+                       f"{STEP_DIGITS} ASCII digits, or an empty label)")
 
 
 def step_of(msg: Any) -> int | None:
     """The step tag of a ``Float64MultiArray`` (an rclpy message or a decoded bag record), or
-    None if it has none (a third-party publisher)."""
+    None if it is untagged: no layout dimensions at all (a third-party publisher), or the two
+    dimensions of :func:`format_step` with an empty ``dim[1]`` label.
+
+    Raises :class:`~piezoarm_ros.errors.MessageError` for a malformed layout: anything but no
+    dimension or exactly two, ``dim[0]`` with ``size = stride = len(data)``, ``dim[1]`` with
+    ``size = stride = 1`` and a label of :func:`parse_step` or empty.
+    """
     dims = msg.layout.dim
-    return parse_step(dims[1].label) if len(dims) >= 2 else None
+    if not dims:
+        return None
+    n = len(msg.data)
+    if len(dims) != 2:
+        raise MessageError(f"malformed step tag: {len(dims)} layout dimensions (allowed: 0 or 2)")
+    if dims[0].size != n or dims[0].stride != n or dims[1].size != 1 or dims[1].stride != 1:
+        raise MessageError(f"malformed step tag: layout sizes/strides ({dims[0].size}, {dims[0].stride}), "
+                           f"({dims[1].size}, {dims[1].stride}) for {n} values (allowed: ({n}, {n}), (1, 1))")
+    label = dims[1].label
+    return None if label == "" else parse_step(label)

@@ -7,6 +7,7 @@ import pytest
 pytest.importorskip("rclpy")
 
 from piezoarm_ros.nodes.commands import CommandGate  # noqa: E402
+from piezoarm_ros.protocol import MALFORMED  # noqa: E402
 
 
 class Faults:
@@ -26,9 +27,12 @@ def test_lockstep_accepts_only_the_awaited_step_and_clamps() -> None:
     assert gate.admit(3, u, running=True, step=3, awaiting=False) is None  # already answered
     got = gate.admit(3, u, running=True, step=3, awaiting=True)
     assert got.tolist() == [50.0, -100.0] and u.tolist() == [50.0, -250.0]
-    assert gate.admit(None, np.zeros(2), running=True, step=4, awaiting=True).tolist() == [0.0, 0.0]  # untagged
-    assert faults.kinds == ["rejected_unsolicited", "rejected_stale", "rejected_stale"]
-    assert (gate.accepted, gate.clamped, gate.last_step, gate.late) == (2, 3, None, 0)
+    assert gate.admit(None, np.zeros(2), running=True, step=4, awaiting=True) is None  # untagged
+    assert gate.admit(MALFORMED, np.zeros(2), running=True, step=4, awaiting=True, untagged_ok=True) is None
+    assert gate.admit(4, np.zeros(2), running=True, step=4, awaiting=True).tolist() == [0.0, 0.0]
+    assert faults.kinds == ["rejected_unsolicited", "rejected_stale", "rejected_stale", "rejected_untagged",
+                            "rejected_malformed_tag"]
+    assert (gate.accepted, gate.clamped, gate.last_step, gate.late) == (2, 3, 4, 0)
 
 
 def test_realtime_holds_any_published_step_and_counts_late_ones() -> None:
@@ -36,8 +40,20 @@ def test_realtime_holds_any_published_step_and_counts_late_ones() -> None:
     gate = CommandGate("realtime", 100.0, faults)
     u = np.ones(2)
     assert gate.admit(8, u, running=True, step=7, awaiting=False) is None  # not published yet
-    assert gate.admit(-1, u, running=True, step=7, awaiting=False) is None
+    assert gate.admit(-5, u, running=True, step=7, awaiting=False) is None
     assert gate.admit(7, u, running=True, step=7, awaiting=False) is not None
     assert gate.admit(5, u, running=True, step=7, awaiting=False) is not None
     assert faults.kinds == ["rejected_unsolicited", "rejected_unsolicited"]
     assert (gate.accepted, gate.late, gate.last_step) == (2, 1, 5)
+
+
+def test_realtime_applies_untagged_or_malformed_only_when_the_sender_rule_allows() -> None:
+    faults = Faults()
+    gate = CommandGate("realtime", 100.0, faults)
+    u = np.ones(2)
+    assert gate.admit(None, u, running=True, step=7, awaiting=False) is None
+    assert gate.admit(MALFORMED, u, running=True, step=7, awaiting=False) is None
+    assert gate.admit(None, u, running=True, step=7, awaiting=False, untagged_ok=True) is not None
+    assert gate.admit(MALFORMED, u, running=True, step=7, awaiting=False, untagged_ok=True) is not None
+    assert faults.kinds == ["rejected_untagged", "rejected_malformed_tag"]
+    assert (gate.accepted, gate.late, gate.last_step) == (2, 0, None)

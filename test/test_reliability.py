@@ -123,8 +123,23 @@ TEXT = st.text(st.characters(codec="utf-8", exclude_characters="\x00"), max_size
 DIM = st.builds(MultiArrayDimension, label=TEXT, size=st.integers(0, 2**32 - 1), stride=st.integers(0, 2**32 - 1))
 NOT_A_TAG = ("step=", "step=abc", "step=1.5", "step=1e3", "step=0x1f", "step=--1", "step= ", "STEP=1", "steps=1",
              "step:1", "")
-"""``dim[1]`` labels that carry no step: the command is untagged (and, in realtime, valid)."""
+"""``dim[1]`` labels that are no step tag: malformed (the empty one: untagged); either way the
+realtime plant with no ``untagged_from`` rejects the command."""
 TAG_FORMATS = ("{}", "{:010d}", "+{}", "{:020d}")
+TAG_RE = re.compile(r"step=[0-9]{10}", re.ASCII)
+"""The one well-formed step label (the protocol's spec, written out independently)."""
+
+
+def tag_kind(dims: list[Any], n: int) -> str:
+    """``untagged`` (no dimension, or the two of the protocol with an empty label), ``tagged``
+    or ``malformed`` for a layout over ``n`` values."""
+    if not dims:
+        return "untagged"
+    if len(dims) != 2 or (dims[0].size, dims[0].stride, dims[1].size, dims[1].stride) != (n, n, 1, 1):
+        return "malformed"
+    if dims[1].label == "":
+        return "untagged"
+    return "tagged" if TAG_RE.fullmatch(dims[1].label) else "malformed"
 
 
 @dataclass(frozen=True)
@@ -142,9 +157,10 @@ class Tag:
     def resolve(self, k_now: int) -> tuple[str, int | None, bool]:
         """``(dim[1] label, tag value, whether the realtime plant takes it)`` when sent at step ``k_now``."""
         if self.kind == "none":
-            return self.label, None, True
+            return self.label, None, False
         value = int(self.fraction * k_now) if self.kind == "past" else self.value
-        return "step=" + self.fmt.format(value), value, self.kind == "past"
+        label = "step=" + self.fmt.format(value)
+        return label, value, self.kind == "past" and TAG_RE.fullmatch(label) is not None
 
 
 TAGS = st.one_of(
@@ -184,18 +200,20 @@ class Command:
         msg.layout.data_offset = self.offset
         msg.data = data
         raw = serialize_message(msg)
+        kind = tag_kind(list(msg.layout.dim), len(data))
         if self.form == "msg":
-            return raw, outcome(data, taken if self.dims else True)
+            return raw, outcome(data, taken, kind)
         raw = self.junk or raw[: int(len(raw) * self.cut)]
         try:  # rclpy's own deserializer says what the bytes are
             got = deserialize_message(raw, Float64MultiArray)
         except Exception:  # noqa: BLE001 -- rclpy raises bare exceptions on bad bytes
             return raw, ("rejected_undecodable",)
-        tag = step_of(got)
-        return raw, outcome(got.data, tag is None or 0 <= tag <= k_now)
+        kind = tag_kind(list(got.layout.dim), len(got.data))
+        step = int(got.layout.dim[1].label[5:]) if kind == "tagged" else -1
+        return raw, outcome(got.data, 0 <= step <= k_now, kind)
 
 
-def outcome(values: Any, tag_taken: bool) -> tuple[str, ...]:
+def outcome(values: Any, tag_taken: bool, kind: str = "tagged") -> tuple[str, ...]:
     """What the realtime plant counts for a decodable command (the order of its checks)."""
     u = np.asarray(values, dtype=np.float64)
     if u.shape != (M,):
@@ -204,6 +222,8 @@ def outcome(values: Any, tag_taken: bool) -> tuple[str, ...]:
         return ("rejected_nan",)
     if np.isinf(u).any():
         return ("rejected_inf",)
+    if kind != "tagged":
+        return ("rejected_untagged",) if kind == "untagged" else ("rejected_malformed_tag",)
     if not tag_taken:
         return ("rejected_unsolicited",)
     return ("accepted", "clamped") if np.abs(u).max() > LIMIT else ("accepted",)
@@ -273,7 +293,7 @@ def test_random_commands_are_rejected_or_clamped_counted_and_warned_about_rarely
     assert sent >= 10_000
     spin_until(plant, ex, lambda: bool(diagnostics) and diagnostics[-1]["commands_received"] == str(sent))
     final = diagnostics[-1]
-    kinds = ("wrong_length", "nan", "inf", "unsolicited", "undecodable")
+    kinds = ("wrong_length", "nan", "inf", "unsolicited", "undecodable", "malformed_tag", "untagged")
     assert {k: int(final[f"rejected_{k}"]) for k in kinds} == {k: expected[f"rejected_{k}"] for k in kinds}
     assert int(final["rejected_stale"]) == 0
     assert int(final["commands_accepted"]) == expected["accepted"]

@@ -23,7 +23,7 @@ from ..bag import BagReader
 from ..core.config import Config, load_config
 from ..core.model import build_model
 from ..core.simulate import Summary, summarize_arrays
-from ..errors import BagError, ConfigError
+from ..errors import BagError, ConfigError, MessageError
 from ..protocol import ARRAY_TYPE, TIP_TOPIC, VOLTAGE_TOPIC, step_of
 
 TIP_SUFFIX = "/" + TIP_TOPIC
@@ -123,12 +123,18 @@ def _topic(reader: BagReader, suffix: str, namespace: str | None) -> str:
 
 def _read_arrays(reader: BagReader, topic: str, width: int | None) -> tuple[np.ndarray, np.ndarray, str]:
     """(steps, values, label of dim[0]) of a Float64MultiArray topic; steps are the tags, or the
-    message index where there is none."""
+    message index where there is none. Messages with a malformed step tag
+    (:func:`~piezoarm_ros.protocol.step_of`) are left out: no plant applies them (a bystander's
+    forged commands are in the bag, not in the run)."""
     steps: list[int] = []
     rows: list[Any] = []
     label = ""
     for i, message in enumerate(reader.messages([topic])):
         msg = reader.decode(message)
+        try:
+            step = step_of(msg)
+        except MessageError:
+            continue
         values = msg.data
         if width is None:
             width = len(values)
@@ -136,7 +142,6 @@ def _read_arrays(reader: BagReader, topic: str, width: int | None) -> tuple[np.n
         if len(values) != width:
             raise BagError(f"{reader.path}: a message on {topic} at {message.log_time_ns} ns has "
                            f"{len(values)} values, expected {width}")
-        step = step_of(msg)
         steps.append(i if step is None else step)
         rows.append(values)
     if not rows:

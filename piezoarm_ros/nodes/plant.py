@@ -31,8 +31,9 @@ the newest command held; an answer older than the last published step counts as 
 command for ``command_timeout_s`` while the plant was listening fires the watchdog: zero volts
 (``applied_voltages`` shows them) until commands come back.
 
-Commands with a wrong length, NaN/infinity, undecodable bytes or a step not published are
-rejected, counted by kind (``rejected_<kind>`` in ``/diagnostics``) and warned about (at most once
+Commands with a wrong length, NaN/infinity, undecodable or oversized bytes, a malformed step tag
+(lockstep: also untagged; realtime: untagged or malformed unless ``untagged_from`` allows the
+sender, :mod:`piezoarm_ros.ros.senders`) or a step not published are rejected, counted by kind (``rejected_<kind>`` in ``/diagnostics``) and warned about (at most once
 a second per kind); values beyond ``controller.voltage_limit_v`` are clamped and counted.
 ``/diagnostics`` also gives the published count per topic (to check a bag against), the last
 accepted command's step, the watchdog, the tick timing and the round trip.
@@ -52,7 +53,7 @@ from std_msgs.msg import Float64MultiArray
 
 from ..core.arm import JOINT_NAMES
 from . import PLANT_RUNNING, announce_ready
-from .commands import CommandGate
+from .commands import REJECTED_KINDS, CommandGate
 from ..protocol import (
     APPLIED_TOPIC, CLOCK_TOPIC, DIAGNOSTICS_TOPIC, JOINT_TOPIC, MODES, STATE_LABEL,
     STATE_TOPIC, TIP_LABEL, TIP_TOPIC, VOLTAGE_TOPIC,
@@ -60,6 +61,7 @@ from ..protocol import (
 from ..ros.diagnostics import FaultCounter, Histogram, diagnostic_status
 from ..ros.libc import set_timer_slack
 from ..ros.params import load_model, param
+from ..ros.senders import UntaggedSenders
 from ..ros.qos import DIAGNOSTICS_QOS, stream_qos
 from ..ros.spin import PiezoNode, run_node
 from ..ros.wire import ArrayWire, ClockWire, JointStateWire, aligned, aligned_empty, decode_checked, stamp
@@ -92,6 +94,9 @@ class PlantParams:
     diagnostics_period_s: float = param("wall period of /diagnostics (s)", 1.0, lo=0.01)
     busy_wait_s: float = param("realtime: wait the last this much before each tick actively (s): ticks "
                                "on time at the price of CPU; 0 = sleep only", 0.0002, lo=0.0, hi=0.01)
+    untagged_from: tuple[str, ...] = param("realtime: nodes (/ns/name or name) whose untagged commands are applied "
+                                           "while they are the only publishers of piezo_voltages (empty: none; "
+                                           "lockstep never applies one)", ())
 
 
 class Plant(PiezoNode):
@@ -136,6 +141,7 @@ class Plant(PiezoNode):
             Float64MultiArray, VOLTAGE_TOPIC, self._on_command,
             stream_qos(p.mode, depth=p.qos_depth, subscriber_newest=p.mode == "realtime"))
         self._voltage_topic = self._sub_cmd.topic_name
+        self._senders = UntaggedSenders(self, self._voltage_topic, p.untagged_from, self._sub_cmd.get_publisher_count)
         # messages go out and come in as CDR bytes of fixed layouts (ros.wire.ArrayWire)
         self._wire_state = ArrayWire(STATE_LABEL, n)
         self._wire_tip = ArrayWire(TIP_LABEL, 6)
@@ -260,12 +266,12 @@ class Plant(PiezoNode):
         """Check one serialized command and apply it (lockstep) or hold it (realtime)."""
         now = time.perf_counter()
         self.commands.received += 1
-        checked = decode_checked(self._wire_cmd, data, self.faults, "command")
+        checked = decode_checked(self._wire_cmd, data, self.faults, "command", keep_malformed=True)
         if checked is None:
             return
         tag, u = checked
         u = self.commands.admit(tag, u, running=self.running and not self.finished, step=self.k,
-                                awaiting=self._awaiting)
+                                awaiting=self._awaiting, untagged_ok=self._untagged_ok(tag))
         if u is None:
             return
         if self.params.mode == "lockstep":
@@ -288,6 +294,10 @@ class Plant(PiezoNode):
             t_pub = self._pub_times[tag % RING]
             if tag <= self.k and math.isfinite(t_pub):
                 self.rtt_us.add((now - t_pub) * 1e6)
+
+    def _untagged_ok(self, tag: int | None) -> bool:
+        """Realtime: the sender rule (:mod:`piezoarm_ros.ros.senders`) for an untagged command."""
+        return self.params.mode == "realtime" and (tag is None or tag < 0) and self._senders.allowed()
 
     def _tick(self) -> None:
         """Realtime tick: step with the held command (zero when the watchdog fired), publish.
@@ -363,7 +373,7 @@ class Plant(PiezoNode):
             "last_command_step": "none" if self.commands.last_step is None else self.commands.last_step,
             "input_path": self.inputs.path,
         }
-        for kind in ("wrong_length", "nan", "inf", "stale", "unsolicited", "undecodable"):
+        for kind in REJECTED_KINDS:
             values[f"rejected_{kind}"] = self.faults.counts.get(f"rejected_{kind}", 0)
         if self.params.mode == "realtime":
             values.update({

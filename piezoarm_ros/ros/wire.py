@@ -18,12 +18,14 @@ from rclpy.serialization import deserialize_message
 from std_msgs.msg import Float64MultiArray, MultiArrayDimension
 
 from ..errors import MessageError
-from ..protocol import STEP_DIGITS, STEP_PREFIX, format_step, step_of
+from ..protocol import MALFORMED, STEP_DIGITS, STEP_PREFIX, format_step, step_of
 
 __all__ = ["ALIGN_BYTES", "ArrayWire", "ClockWire", "JointStateWire", "aligned", "aligned_empty", "as_doubles",
            "check_vector", "float_array", "set_step", "stamp", "step_of"]
 
 ALIGN_BYTES = 64
+LABEL_SLACK_BYTES = 4096
+"""Bytes beyond a layout's own length that :attr:`ArrayWire.max_bytes` allows (other labels)."""
 
 
 def aligned_empty(shape: int | tuple[int, ...]) -> np.ndarray:
@@ -160,7 +162,9 @@ class ArrayWire:
         return bytes(buf)
 
     def decode(self, data: bytes) -> tuple[int | None, np.ndarray]:
-        """``(step tag or None, values)`` of a serialized Float64MultiArray (any layout).
+        """``(step tag, values)`` of a serialized Float64MultiArray (any layout); the tag is None
+        for an untagged message and :data:`~piezoarm_ros.protocol.MALFORMED` for one whose layout
+        or label :func:`~piezoarm_ros.protocol.step_of` refuses.
 
         Raises :class:`~piezoarm_ros.errors.MessageError` if the bytes are not a
         Float64MultiArray.
@@ -173,7 +177,18 @@ class ArrayWire:
             msg = deserialize_message(data, Float64MultiArray)
         except Exception as exc:  # noqa: BLE001 -- rclpy raises bare exceptions on bad bytes
             raise MessageError(f"not a Float64MultiArray ({exc})") from None
-        return step_of(msg), np.asarray(msg.data, dtype=np.float64)
+        try:
+            tag = step_of(msg)
+        except MessageError:
+            tag = MALFORMED
+        return tag, np.asarray(msg.data, dtype=np.float64)
+
+    @property
+    def max_bytes(self) -> int:
+        """The longest serialized message :func:`decode_checked` decodes: this layout's length
+        plus :data:`LABEL_SLACK_BYTES` for other labels (a command of the right size from a
+        third-party publisher fits; a 1e6-double one is refused before any decoding)."""
+        return self._len + LABEL_SLACK_BYTES
 
 
 class JointStateWire:
@@ -243,12 +258,20 @@ def check_vector(values: np.ndarray, size: int) -> str | None:
     return None
 
 
-def decode_checked(wire: ArrayWire, data: bytes, faults: Any, what: str) -> tuple[int | None, np.ndarray] | None:
+def decode_checked(wire: ArrayWire, data: bytes, faults: Any, what: str,
+                   *, keep_malformed: bool = False) -> tuple[int | None, np.ndarray] | None:
     """``(step tag, values)`` of one serialized message of ``wire``'s topic holding ``wire.size``
     finite values; else None, the fault counted in ``faults`` (a
     :class:`~piezoarm_ros.ros.diagnostics.FaultCounter`) as ``rejected_undecodable``,
     ``rejected_wrong_length``, ``rejected_nan`` or ``rejected_inf`` and warned about as
-    ``<what> rejected: ...``: a node never acts on a malformed input."""
+    ``<what> rejected: ...``: a node never acts on a malformed input. Bytes longer than
+    :attr:`ArrayWire.max_bytes` are ``rejected_oversized`` by their length alone, not decoded. A
+    malformed step tag is ``rejected_malformed_tag`` unless ``keep_malformed`` (the plant's
+    command gate decides: tag :data:`~piezoarm_ros.protocol.MALFORMED`)."""
+    if len(data) > wire.max_bytes:
+        faults.report("rejected_oversized", f"{what} rejected: {len(data)} bytes, at most {wire.max_bytes} "
+                      f"for {wire.size} values")
+        return None
     try:
         tag, values = wire.decode(data)
     except MessageError as exc:
@@ -259,5 +282,8 @@ def decode_checked(wire: ArrayWire, data: bytes, faults: Any, what: str) -> tupl
         detail = {"wrong_length": f"{values.size} values, expected {wire.size}", "nan": "NaN in the values",
                   "inf": "an infinite value"}[fault]
         faults.report(f"rejected_{fault}", f"{what} rejected: {detail}")
+        return None
+    if tag == MALFORMED and not keep_malformed:
+        faults.report("rejected_malformed_tag", f"{what} rejected: a malformed step tag or layout")
         return None
     return tag, values
