@@ -27,6 +27,9 @@ from piezoarm_ros.launch.process import launched_nodes  # noqa: E402
 from piezoarm_ros.ros.qos import stream_qos  # noqa: E402
 
 DURATION = "1.5"
+SETTLE_S = 2.5
+"""The attacked run's plant waits this long (wall s) after its peers matched: the bystander has
+matched too by then, so its commands reach the plant for the whole run."""
 
 
 def _payloads(bag: Path, topic: str) -> list[bytes]:
@@ -87,7 +90,7 @@ def test_forged_step_tags_change_nothing_and_are_counted(piezoarm_cli: Any, piez
 
     attacked = tmp_path / "attacked"
     run = piezoarm_background("sim", "--config", str(TESTBED), "--duration", DURATION, "--quiet",
-                              "--out", str(attacked))
+                              "--param", f"plant.settle_s={SETTLE_S}", "--out", str(attacked))
     stop, sent = threading.Event(), [0]
     forger = threading.Thread(target=_forge, args=(run.proc.pid, n_patches, stop, sent), daemon=True)
     forger.start()
