@@ -12,7 +12,7 @@ from __future__ import annotations
 import os
 from pathlib import Path
 
-from .lease import LOCK_DIR
+from .lockdir import lock_dir, read_file, write_file
 
 PARTICIPANT_LEASE_S = 3.0
 """DDS participant lease of the launcher's runs (s): a killed node is noticed within this."""
@@ -46,17 +46,12 @@ FASTDDS_PROFILE = f"""<?xml version="1.0" encoding="UTF-8" ?>
 
 def fastdds_profile() -> Path:
     """The Fast DDS XML profile of the launcher's runs (:data:`FASTDDS_PROFILE`), written once
-    under :data:`LOCK_DIR` (replaced atomically when its content differs)."""
-    path = LOCK_DIR / "fastdds_profile.xml"
-    try:
-        if path.read_text() == FASTDDS_PROFILE:
-            return path
-    except OSError:
-        pass
-    LOCK_DIR.mkdir(parents=True, exist_ok=True)
-    tmp = path.with_name(f"{path.name}.{os.getpid()}.tmp")
-    tmp.write_text(FASTDDS_PROFILE)
-    os.replace(tmp, path)
+    in the per-user lock directory (:func:`~piezoarm_ros.launch.lockdir.lock_dir`), replaced
+    atomically when it is not that regular file; :class:`~piezoarm_ros.errors.ConfigError` (one
+    line) when something planted there cannot be replaced (a directory)."""
+    path = lock_dir() / "fastdds_profile.xml"
+    if read_file(path) != FASTDDS_PROFILE:
+        write_file(path, FASTDDS_PROFILE)
     return path
 
 

@@ -1,67 +1,111 @@
 """An exclusive claim on a ROS domain id among the runs of this machine (``flock``), so that
-concurrent ``piezoarm sim`` runs and test sessions never share a domain."""
+concurrent ``piezoarm sim`` runs and test sessions never share a domain.
+
+The lock files live in the per-user directory of :func:`~piezoarm_ros.launch.lockdir.lock_dir`,
+are opened with ``O_NOFOLLOW`` (:func:`~piezoarm_ros.launch.lockdir.open_lock`) and removed when
+the lease ends. Removing a lock file while others may open it is safe because a claim counts
+only once the locked file is still the one at the path (same inode): one that was removed
+meanwhile is let go and the path tried again. When each domain was last given back is kept in
+one small file, :data:`RELEASED_FILE`, so the next claim prefers the one free longest.
+"""
 from __future__ import annotations
 
 import fcntl
 import os
-import tempfile
+import time
 from pathlib import Path
-from typing import IO
 
 from ..errors import ConfigError
+from .lockdir import lock_dir, open_lock, read_file, write_file
 
 DOMAIN_IDS = range(10, 102)  # 0-101 are the safe ROS domain ids on Linux; leave 0-9 to others
-LOCK_DIR = Path(tempfile.gettempdir()) / "piezoarm_ros-domains"
+RELEASED_FILE = "released"
+"""``<domain id> <wall time s>`` lines: when each domain was last given back."""
 
 
-def _last_claimed(domain_id: int) -> float:
-    """When a domain's lock file was last claimed (its mtime; 0 if never)."""
-    try:
-        return (LOCK_DIR / f"{domain_id}.lock").stat().st_mtime
-    except OSError:
-        return 0.0
+def _released(directory: Path) -> dict[int, float]:
+    out: dict[int, float] = {}
+    for line in (read_file(directory / RELEASED_FILE) or "").splitlines():
+        parts = line.split()
+        if len(parts) == 2 and parts[0].isdigit():
+            try:
+                out[int(parts[0])] = float(parts[1])
+            except ValueError:
+                continue
+    return out
+
+
+def _claim(path: Path) -> int | None:
+    """The locked descriptor of ``path``, or None if another run holds it."""
+    for _ in range(100):
+        fd = open_lock(path)
+        try:
+            fcntl.flock(fd, fcntl.LOCK_EX | fcntl.LOCK_NB)
+        except OSError:
+            os.close(fd)
+            return None
+        try:
+            same = os.stat(path, follow_symlinks=False).st_ino == os.fstat(fd).st_ino
+        except FileNotFoundError:
+            same = False
+        if same:
+            return fd
+        os.close(fd)  # removed by its last holder after we opened it: try the path again
+    raise ConfigError(f"{path}: keeps being replaced while it is claimed: refused")
 
 
 class DomainLease:
     """An exclusive claim on a ROS domain id among the runs of this machine.
 
-    The claim is an ``flock`` on ``LOCK_DIR/<id>.lock``, held until :meth:`release` (or the
+    The claim is an ``flock`` on ``<lock dir>/<id>.lock``, held until :meth:`release` (or the
     process ends, even by SIGKILL), so concurrent ``piezoarm sim`` runs and test sessions never
     share a domain. With ``domain_id`` given, that id is claimed (:class:`ConfigError` if another
-    run holds it); otherwise the free one in :data:`DOMAIN_IDS` claimed least recently.
+    run holds it); otherwise the free one in :data:`DOMAIN_IDS` given back longest ago.
     """
 
     def __init__(self, domain_id: int | None = None) -> None:
-        LOCK_DIR.mkdir(parents=True, exist_ok=True)
+        self._fd: int | None = None
         if domain_id is not None and not 0 <= domain_id <= 232:
             raise ConfigError(f"--domain-id: {domain_id} is not allowed (allowed: 0 to 232)")
-        # least recently claimed first: a domain just given back may still have the last run's
+        self.directory = lock_dir()
+        # given back longest ago first: a domain just given back may still have the last run's
         # nodes on it for a few seconds (a killed launcher's children exit after it)
-        candidates = [domain_id] if domain_id is not None else sorted(DOMAIN_IDS, key=_last_claimed)
+        released = _released(self.directory)
+        candidates = [domain_id] if domain_id is not None else sorted(DOMAIN_IDS, key=lambda d: released.get(d, 0.0))
         for candidate in candidates:
-            fh = open(LOCK_DIR / f"{candidate}.lock", "a+")  # noqa: SIM115 -- held for the lease
-            try:
-                fcntl.flock(fh, fcntl.LOCK_EX | fcntl.LOCK_NB)
-            except OSError:
-                fh.close()
+            path = self.directory / f"{candidate}.lock"
+            fd = _claim(path)
+            if fd is None:
                 continue
-            fh.seek(0)
-            fh.truncate()
-            fh.write(f"{os.getpid()}\n")
-            fh.flush()
+            os.ftruncate(fd, 0)
+            os.write(fd, f"{os.getpid()}\n".encode())
             self.domain_id: int = candidate
-            self._fh: IO[str] | None = fh
+            self.path = path
+            self._fd = fd
             return
         if domain_id is not None:
             raise ConfigError(f"--domain-id: domain {domain_id} is in use by another piezoarm run")
-        raise ConfigError(f"no free ROS domain id in {DOMAIN_IDS.start}-{DOMAIN_IDS.stop - 1} (all claimed under {LOCK_DIR})")
+        raise ConfigError(f"no free ROS domain id in {DOMAIN_IDS.start}-{DOMAIN_IDS.stop - 1} "
+                          f"(all claimed under {self.directory})")
 
     def release(self) -> None:
-        """Give the domain back (safe to call twice)."""
-        if self._fh is not None:
-            fcntl.flock(self._fh, fcntl.LOCK_UN)
-            self._fh.close()
-            self._fh = None
+        """Give the domain back and remove its lock file (safe to call twice)."""
+        if self._fd is None:
+            return
+        try:
+            os.unlink(self.path)  # still holding the lock: no one claims the removed file
+        except OSError:
+            pass
+        try:
+            released = _released(self.directory)
+            released[self.domain_id] = time.time()
+            write_file(self.directory / RELEASED_FILE,
+                       "".join(f"{d} {t:.3f}\n" for d, t in sorted(released.items()) if d in DOMAIN_IDS))
+        except ConfigError:
+            pass  # only the preference order is lost
+        fcntl.flock(self._fd, fcntl.LOCK_UN)
+        os.close(self._fd)
+        self._fd = None
 
     def __enter__(self) -> DomainLease:
         return self
