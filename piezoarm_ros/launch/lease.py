@@ -11,11 +11,12 @@ one small file, :data:`RELEASED_FILE`, so the next claim prefers the one free lo
 from __future__ import annotations
 
 import fcntl
+import hashlib
 import os
 import time
 from pathlib import Path
 
-from ..errors import ConfigError
+from ..errors import BagError, ConfigError
 from .lockdir import lock_dir, open_lock, read_file, write_file
 
 DOMAIN_IDS = range(10, 102)  # 0-101 are the safe ROS domain ids on Linux; leave 0-9 to others
@@ -108,6 +109,72 @@ class DomainLease:
         self._fd = None
 
     def __enter__(self) -> DomainLease:
+        return self
+
+    def __exit__(self, *exc: object) -> None:
+        self.release()
+
+
+class OutputClaim:
+    """An exclusive claim on a run's output (bag) directory among the runs of this machine.
+
+    ``piezoarm sim`` takes it before anything starts: an ``flock`` on
+    ``<lock dir>/out-<hash of the resolved path>.lock`` (outside the bag, so the recorder still
+    creates the bag itself). A second run with the same ``--out`` fails at once with one
+    :class:`~piezoarm_ros.errors.BagError` line instead of racing the first one's recorder. Under
+    the claim the directory is checked (it must not exist or be empty) and created
+    (:attr:`created`: by this claim, so :meth:`remove_if_empty` may take it back).
+    """
+
+    def __init__(self, directory: Path) -> None:
+        self.directory = Path(directory)
+        key = hashlib.sha256(str(self.directory.resolve()).encode()).hexdigest()[:20]
+        self.path = lock_dir() / f"out-{key}.lock"
+        fd = _claim(self.path)
+        if fd is None:
+            holder = (read_file(self.path) or "").strip()
+            raise BagError(f"{self.directory}: another piezoarm sim writes this bag"
+                           + (f" (pid {holder})" if holder.isdigit() else "") + " (choose another --out)")
+        self._fd: int | None = fd
+        os.ftruncate(fd, 0)
+        os.write(fd, f"{os.getpid()}\n".encode())
+        try:
+            try:
+                os.mkdir(self.directory)
+                self.created = True
+            except FileExistsError:
+                self.created = False
+                if not self.directory.is_dir() or self.directory.is_symlink() or any(self.directory.iterdir()):
+                    raise BagError(f"{self.directory}: exists and is not an empty directory (choose another --out)") from None
+            except OSError as exc:
+                raise BagError(f"{self.directory}: cannot be created ({exc.strerror})") from None
+        except BaseException:
+            self.release()
+            raise
+
+    def remove_if_empty(self) -> bool:
+        """Remove the directory if this claim created it and nothing was written into it."""
+        if not self.created:
+            return False
+        try:
+            os.rmdir(self.directory)
+        except OSError:
+            return False
+        return True
+
+    def release(self) -> None:
+        """Give the claim back and remove its lock file (safe to call twice)."""
+        if self._fd is None:
+            return
+        try:
+            os.unlink(self.path)
+        except OSError:
+            pass
+        fcntl.flock(self._fd, fcntl.LOCK_UN)
+        os.close(self._fd)
+        self._fd = None
+
+    def __enter__(self) -> OutputClaim:
         return self
 
     def __exit__(self, *exc: object) -> None:

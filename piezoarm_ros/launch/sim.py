@@ -49,10 +49,11 @@ from ..core.config import Config, load_config
 from ..core.lqr import design_lqr
 from ..core.model import build_model
 from ..core.simulate import Summary, summary_table
-from ..errors import BagError, ConfigError, NodeFailure
+from ..errors import ConfigError, NodeFailure
 from ..ros.stop import StopRequest, stop_signals
 from .dds import ros_env
-from .lease import DomainLease
+from .lease import DomainLease, OutputClaim
+from .outcome import with_bag_state
 from .process import NodeProcess, node_command, nodes_params_file
 
 NODES = ("recorder", "controller", "plant")  # start order; stop order: plant, controller, recorder
@@ -133,8 +134,6 @@ def run_sim(
     if not duration > 0:
         raise ConfigError(f"--duration: {duration_s!r} is not allowed (allowed: a number > 0)")
     out_dir = Path(out)
-    if out_dir.exists() and (not out_dir.is_dir() or any(out_dir.iterdir())):
-        raise BagError(f"{out_dir}: exists and is not an empty directory (choose another --out)")
     if baseline is not None:
         BagReader(baseline).close()  # a bad baseline bag fails now, not after the run
     cfg_path = str(Path(config).resolve())
@@ -150,7 +149,7 @@ def run_sim(
     params_file = nodes_params_file()
     t0 = time.monotonic()
     # SIGINT and SIGTERM to the launcher raise KeyboardInterrupt: it owns its children and must stop them
-    with DomainLease(domain_id) as lease, stop_signals(StopRequest(interrupt=True)), \
+    with OutputClaim(out_dir) as claim, DomainLease(domain_id) as lease, stop_signals(StopRequest(interrupt=True)), \
             tempfile.TemporaryDirectory(prefix="piezoarm-run-") as run_dir:
         env = ros_env(lease.domain_id)
         procs: dict[str, NodeProcess] = {}
@@ -174,10 +173,7 @@ def run_sim(
             plant_failure = procs["plant"].failure("", codes["plant"])
             failure = plant_failure if failure is None else NodeFailure(f"{failure}; {plant_failure}")
         if failure is not None:
-            if not (out_dir / "metadata.yaml").is_file():
-                failure = NodeFailure(f"{failure}; the bag is incomplete: `piezoarm bag recover {out_dir}` "
-                                      "completes it up to the recorder's last flush")
-            raise failure
+            raise with_bag_state(failure, out_dir, claim)
     wall = time.monotonic() - t0
     with BagReader(out_dir) as reader:
         counts = {t: i.message_count for t, i in reader.topics.items()}

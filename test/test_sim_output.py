@@ -1,0 +1,47 @@
+"""Issue 14.3: ``piezoarm sim``'s output directory: two runs with the same ``--out`` do not race
+(the second is refused at once, before anything starts, and advises nothing about the first's
+live bag); a run whose recorder never created the bag does not advise recovering it."""
+from __future__ import annotations
+
+import time
+from pathlib import Path
+from typing import Any
+
+import pytest
+from conftest import TESTBED
+
+pytest.importorskip("rclpy")
+
+from piezoarm_ros.bag import BagReader  # noqa: E402
+
+
+def test_a_second_sim_with_the_same_out_is_refused_and_the_first_finishes(piezoarm_cli: Any,
+                                                                         piezoarm_background: Any,
+                                                                         tmp_path: Path) -> None:
+    out = tmp_path / "shared"
+    first = piezoarm_background("sim", "--config", str(TESTBED), "--duration", "1", "--quiet",
+                                "--param", "plant.settle_s=2", "--out", str(out))
+    while not out.exists():  # the first run has claimed the directory
+        assert first.proc.poll() is None, "\n".join(first.err_lines)
+        time.sleep(0.02)
+    second = piezoarm_cli("sim", "--config", str(TESTBED), "--duration", "1", "--quiet", "--out", str(out))
+    assert second.returncode == 2, second.stderr
+    lines = second.stderr.strip().splitlines()
+    assert len(lines) == 1 and "another piezoarm sim writes this bag" in lines[0], second.stderr
+    assert "recover" not in second.stderr and "Traceback" not in second.stderr
+    code, _, err = first.finish()
+    assert code == 0, err
+    with BagReader(out) as reader:
+        assert reader.topics["/piezoarm/state"].message_count == 1001
+
+
+def test_a_bag_never_created_is_not_advised_for_recovery(piezoarm_cli: Any, tmp_path: Path) -> None:
+    out = tmp_path / "never"
+    res = piezoarm_cli("sim", "--config", str(TESTBED), "--duration", "0.5", "--quiet",
+                       "--param", "recorder.flush_period_s=-1", "--out", str(out))
+    assert res.returncode == 4, res.stderr
+    last = res.stderr.strip().splitlines()[-1]
+    assert last.startswith("piezoarm sim: error: recorder ended before the plant finished"), res.stderr
+    assert "no bag was written" in last and "recover" not in last
+    assert not out.exists()
+    assert "Traceback" not in res.stderr
