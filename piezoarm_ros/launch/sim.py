@@ -48,6 +48,7 @@ from ..bag import BagReader
 from ..core.config import Config, load_config
 from ..core.lqr import design_lqr
 from ..core.model import build_model
+from ..core.runlimits import check_loop_dt, check_steps
 from ..core.simulate import Summary, summary_table
 from ..errors import ConfigError, NodeFailure
 from ..ros.stop import StopRequest, stop_signals
@@ -131,14 +132,14 @@ def run_sim(
     if control:
         design_lqr(model)
     duration = cfg.simulation.duration_s if duration_s is None else float(duration_s)
-    if not duration > 0:
-        raise ConfigError(f"--duration: {duration_s!r} is not allowed (allowed: a number > 0)")
+    check_steps(duration, cfg.simulation.dt_s, "--duration" if duration_s is not None else "simulation.duration_s")
+    check_loop_dt(cfg)
     out_dir = Path(out)
     if baseline is not None:
         BagReader(baseline).close()  # a bad baseline bag fails now, not after the run
     cfg_path = str(Path(config).resolve())
     node_params: dict[str, dict[str, Any]] = {
-        "recorder": {"output": str(out_dir.resolve())},
+        "recorder": {"output": str(out_dir.resolve()), "config": str(Path(config).resolve())},
         "controller": {"config": cfg_path, "mode": mode, "control_enabled": bool(control)},
         "plant": {"config": cfg_path, "mode": mode, "duration_s": duration, "wait_for_recorder": True},
     }

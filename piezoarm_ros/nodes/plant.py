@@ -52,6 +52,7 @@ from sensor_msgs.msg import JointState
 from std_msgs.msg import Float64MultiArray
 
 from ..core.arm import JOINT_NAMES
+from ..core.runlimits import check_steps
 from . import PLANT_RUNNING, announce_ready
 from .commands import REJECTED_KINDS, CommandGate
 from ..protocol import (
@@ -113,7 +114,7 @@ class Plant(PiezoNode):
         self.dt = cfg.simulation.dt_s
         self.dt_ns = int(round(self.dt * 1e9))
         self.limit = cfg.actuators.patches.voltage_limit_v
-        self.n_steps: int | None = int(round(p.duration_s / self.dt)) if p.duration_s > 0 else None
+        self.n_steps: int | None = check_steps(p.duration_s, self.dt, "parameter duration_s") if p.duration_s != 0 else None
         self.timeout = p.command_timeout_s or DEFAULT_TIMEOUT_S[p.mode]
         disc = model.discrete(self.dt)
         # every matrix-vector operand in 64-byte-aligned buffers: identical bytes on every run

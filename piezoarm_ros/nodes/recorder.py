@@ -29,7 +29,9 @@ from typing import Any
 from ..bag import BagWriter
 from ..errors import BagError, ConfigError
 from ..protocol import CLOCK_TOPIC, DIAGNOSTICS_TOPIC
-from ..ros.graph import message_class
+from ..core.provenance import config_custom_data
+from ..ros.graph import message_class, resolve_topic
+from ..safe_yaml import excerpt
 from ..ros.libc import release_free_memory
 from ..ros.params import param
 from ..ros.qos import compatible_qos, offered_to_bag_qos, weakest_offer
@@ -43,6 +45,7 @@ class RecorderParams:
     """Parameters of the recorder node (all read-only)."""
 
     output: str = param("bag directory to create (must not exist or be empty)", "")
+    config: str = param("model configuration YAML of the run, written into the bag's custom_data (empty: none)", "")
     topics: tuple[str, ...] = param("topics to record (empty: every topic under the namespace, /clock and "
                                     "/diagnostics, discovered)", ())
     scan_period_s: float = param("wall period of the topic discovery (s)", 0.25, lo=0.01)
@@ -71,8 +74,9 @@ class Recorder(PiezoNode):
         p = self.params
         if not p.output:
             raise ConfigError("parameter output: not set (pass -p output:=runs/NAME)")
-        self._wanted = tuple(self.resolve_topic_name(t) for t in p.topics)
-        self._writer = BagWriter(p.output, flush_period_s=p.flush_period_s)
+        self._wanted = tuple(resolve_topic(self, t, f"parameter topics: {excerpt(t)}") for t in p.topics)
+        self._writer = BagWriter(p.output, flush_period_s=p.flush_period_s,
+                                 custom_data=config_custom_data(p.config) if p.config else None)
         self._subs: dict[str, Any] = {}
         self._skipped: set[str] = set()
         self.received = 0

@@ -19,6 +19,7 @@ from rclpy.parameter import Parameter
 
 from ..core.config import Config, load_config
 from ..core.model import Model, build_model
+from ..core.runlimits import check_loop_dt
 from ..core.schema import _allowed, _f, check_value
 from ..errors import ConfigError
 
@@ -71,7 +72,28 @@ def declare_params(node: Node, cls: type[T]) -> T:
         except ParameterException as exc:
             raise ConfigError(f"parameter {f.name}: {exc}") from None
         values[f.name] = check_param(f.name, value, tp, meta)
+    warn_unknown(node, values)
     return cls(**values)
+
+
+BUILTIN_PARAMS = ("use_sim_time", "start_type_description_service")
+"""Parameters rclpy itself declares on every node; ``qos_overrides.*`` are rclpy's too."""
+
+
+def unknown_params(overrides: Any, known: Any) -> list[str]:
+    """The names in ``overrides`` that are neither in ``known`` nor rclpy's own, sorted."""
+    return sorted(name for name in overrides if name not in known and name not in BUILTIN_PARAMS
+                  and not name.startswith("qos_overrides."))
+
+
+def warn_unknown(node: Node, known: dict[str, Any]) -> list[str]:
+    """Warn once (one line) about parameters given to ``node`` (``-p``, ``--params-file``) that it
+    does not have, naming the ones it has: a typo (``-p duration:=2``) is not silently ignored."""
+    unknown = unknown_params(getattr(node, "_parameter_overrides", {}) or {}, known)
+    if unknown:
+        node.get_logger().warning(f"unknown parameter{'s' if len(unknown) > 1 else ''} "
+                                  f"{', '.join(unknown)}: ignored (known: {', '.join(sorted(known))})")
+    return unknown
 
 
 def load_model(path: str) -> tuple[Config, Model]:
@@ -79,4 +101,5 @@ def load_model(path: str) -> tuple[Config, Model]:
     if not path:
         raise ConfigError("parameter config: not set (pass -p config:=PATH/TO/testbed.yaml)")
     cfg = load_config(path)
+    check_loop_dt(cfg)
     return cfg, build_model(cfg)
