@@ -7,11 +7,24 @@ error's exit code; Ctrl-C ends it with 130.
 """
 from __future__ import annotations
 
-import argparse
-import importlib
+import signal
 import sys
 
-from ..errors import PiezoarmError
+_EARLY_SIGINT: list[int] = []
+
+
+def _note_early_sigint(signum: int, frame: object) -> None:
+    _EARLY_SIGINT.append(signum)
+
+
+# Ctrl-C from the very start, even where SIGINT was ignored when we started (a script's
+# background job): one that comes during the imports below is noted and honoured by main()
+signal.signal(signal.SIGINT, _note_early_sigint)
+
+import argparse  # noqa: E402
+import importlib  # noqa: E402
+
+from ..errors import PiezoarmError  # noqa: E402
 
 # Modules that add subcommands, in the order `piezoarm --help` lists them.
 SUBCOMMAND_MODULES = (
@@ -37,15 +50,23 @@ def build_parser() -> argparse.ArgumentParser:
 
 
 def main(argv: list[str] | None = None) -> int:
-    parser = build_parser()
-    args = parser.parse_args(argv)
+    command = next((a for a in (sys.argv[1:] if argv is None else argv) if not a.startswith("-")), "?")
+    started = False
     try:
+        signal.signal(signal.SIGINT, signal.default_int_handler)
+        if _EARLY_SIGINT:
+            raise KeyboardInterrupt
+        parser = build_parser()
+        args = parser.parse_args(argv)
+        command = args.command
+        started = True
         return int(args.func(args) or 0)
     except PiezoarmError as exc:
-        print(f"piezoarm {args.command}: error: {exc}", file=sys.stderr)
+        print(f"piezoarm {command}: error: {exc}", file=sys.stderr)
         return exc.exit_code
-    except KeyboardInterrupt:
-        print(f"piezoarm {args.command}: interrupted", file=sys.stderr)
+    except KeyboardInterrupt as exc:
+        detail = str(exc) or ("" if started else "before it started, nothing written")
+        print(f"piezoarm {command}: interrupted" + (f": {detail}" if detail else ""), file=sys.stderr)
         return 130
     except BrokenPipeError:
         return 0

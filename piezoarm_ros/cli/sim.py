@@ -41,11 +41,14 @@ def _parse_params(items: list[str]) -> dict[str, dict[str, Any]]:
     return out
 
 def cmd_sim(args: argparse.Namespace) -> int:
-    result = run_sim(
-        args.config, args.out, duration_s=args.duration, mode=args.mode, control=args.control == "on",
-        domain_id=args.domain_id, baseline=args.baseline, params=_parse_params(args.param),
-        log=None if args.quiet else sys.stderr,
-    )
+    try:
+        result = run_sim(
+            args.config, args.out, duration_s=args.duration, mode=args.mode, control=args.control == "on",
+            domain_id=args.domain_id, baseline=args.baseline, params=_parse_params(args.param),
+            log=None if args.quiet else sys.stderr,
+        )
+    except KeyboardInterrupt as exc:  # before the run started (the checks, the design): nothing was written
+        raise KeyboardInterrupt(str(exc) or f"no bag was written (before the run started; {args.out} untouched)") from None
     counts = ", ".join(f"{t} {n}" for t, n in sorted(result.counts.items()))
     print(f"bag: {result.out} (domain {result.domain_id}, {result.wall_s:.1f} s wall): {counts}")
     print(result.table)

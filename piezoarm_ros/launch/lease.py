@@ -177,5 +177,7 @@ class OutputClaim:
     def __enter__(self) -> OutputClaim:
         return self
 
-    def __exit__(self, *exc: object) -> None:
+    def __exit__(self, exc_type: object, *exc: object) -> None:
+        if exc_type is not None:
+            self.remove_if_empty()  # a run that failed or was interrupted before writing anything
         self.release()

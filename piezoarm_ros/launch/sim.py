@@ -54,7 +54,8 @@ from ..errors import ConfigError, NodeFailure
 from ..ros.stop import StopRequest, stop_signals
 from .dds import ros_env
 from .lease import DomainLease, OutputClaim
-from .outcome import with_bag_state
+from .interrupts import deferred
+from .outcome import bag_state, with_bag_state
 from .process import NodeProcess, node_command, nodes_params_file
 
 NODES = ("recorder", "controller", "plant")  # start order; stop order: plant, controller, recorder
@@ -150,20 +151,27 @@ def run_sim(
     params_file = nodes_params_file()
     t0 = time.monotonic()
     # SIGINT and SIGTERM to the launcher raise KeyboardInterrupt: it owns its children and must stop them
-    with OutputClaim(out_dir) as claim, DomainLease(domain_id) as lease, stop_signals(StopRequest(interrupt=True)), \
+    # (deferred while a child is being started and while the children are stopped: see launch/interrupts.py)
+    stop = StopRequest(interrupt=True)
+    with OutputClaim(out_dir) as claim, DomainLease(domain_id) as lease, stop_signals(stop), \
             tempfile.TemporaryDirectory(prefix="piezoarm-run-") as run_dir:
         env = ros_env(lease.domain_id)
         procs: dict[str, NodeProcess] = {}
         try:
             for node in NODES:
-                procs[node] = NodeProcess(node, node_command(node, node_params[node], params_file=params_file), env, log,
-                                          NICENESS.get(node, 0),
-                                          Path(run_dir) / "plant.ready" if node == "plant" else None)
+                with deferred(stop):
+                    procs[node] = NodeProcess(node, node_command(node, node_params[node], params_file=params_file),
+                                              env, log, NICENESS.get(node, 0),
+                                              Path(run_dir) / "plant.ready" if node == "plant" else None)
             failure = _wait_for_plant(procs, timeout_s, log)
             early = {node: procs[node].returncode for node in ("controller", "recorder")}
-            codes = _stop_in_order(procs)
-        except BaseException:  # Ctrl-C (KeyboardInterrupt) or a launcher error: stop everything, in order
+            with deferred(stop):
+                codes = _stop_in_order(procs)
+        except BaseException as exc:  # Ctrl-C (KeyboardInterrupt) or a launcher error: stop everything, in order
+            stop.interrupt = False  # a second Ctrl-C while the recorder drains is noted, the stop goes on
             _stop_in_order(procs)
+            if isinstance(exc, KeyboardInterrupt):
+                raise KeyboardInterrupt(bag_state(out_dir, claim)) from None
             raise
         for node in ("controller", "recorder"):
             if failure is None and early[node] is not None:
