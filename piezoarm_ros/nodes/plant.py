@@ -373,6 +373,7 @@ class Plant(PiezoNode):
             "command_timeout_s": self.timeout,
             "last_command_step": "none" if self.commands.last_step is None else self.commands.last_step,
             "input_path": self.inputs.path,
+            "commands_dropped": self._sub_cmd.dropped, "commands_dropped_exact": self._sub_cmd.dropped_exact,
         }
         for kind in REJECTED_KINDS:
             values[f"rejected_{kind}"] = self.faults.counts.get(f"rejected_{kind}", 0)

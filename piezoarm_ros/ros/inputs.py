@@ -13,6 +13,17 @@ Two implementations behind one interface (:class:`DirectSubscription`, :class:`D
   (``spin_once``); everything else is the same. Used on any other rclpy version, when the
   private module does not import, or when :data:`INPUT_PATH_ENV` is ``public``.
 
+Each :meth:`DirectInputs.dispatch` takes at most ``limit`` messages per input (the spin loop
+passes :data:`TAKE_PER_PASS`), so a flood cannot keep the loop from its deadline. Messages the
+reader dropped before they were taken (a KEEP_LAST history overwritten: rmw reports no
+lost-message event for that, Fast DDS's ``message_lost`` covers only samples never received)
+are counted from the gaps in rmw's ``publication_sequence_number``
+(:attr:`DirectSubscription.dropped`); that number is per publisher and rclpy's ``MessageInfo``
+carries no publisher GID, so gaps are counted only while exactly one publisher is matched
+(:attr:`DirectSubscription.dropped_exact` says whether that held for every message). A gap is
+seen when the next message of that publisher is taken: messages dropped after its last one
+are not counted.
+
 Either way the subscription is the node's (it shows in the graph and in ``ros2 node info``
 under the node, its topic resolved with the node's namespace and remappings), and ``callback``
 gets each message's CDR bytes (``callback(data, info)`` with ``with_info``: rmw's
@@ -43,6 +54,10 @@ try:
     from rclpy.impl.implementation_singleton import rclpy_implementation as _rclpy
 except ImportError:  # pragma: no cover -- another rclpy layout
     _rclpy = None
+
+TAKE_PER_PASS = 64
+"""Messages the spin loop takes per input per pass, at most (then it checks its deadline)."""
+SEQUENCE_KEY = "publication_sequence_number"
 
 RCLError: type[Exception] = _rclpy.RCLError if _rclpy is not None else RuntimeError
 """What rcl calls raise (a publish refused by a full KEEP_ALL history, a bad command line)."""
@@ -77,9 +92,14 @@ class DirectSubscription:
         self.public = public
         self.arrived = 0
         """Messages handed to the callback so far (the public path counts what the executor delivered)."""
+        self.dropped = 0
+        """Messages the reader dropped before they were taken (publication sequence gaps)."""
+        self.dropped_exact = True
+        """False once messages came while several publishers were matched (gaps not countable)."""
+        self._last_seq: int | None = None
+        self._publishers = 0
         if public:
-            deliver = self._deliver_with_info if with_info else self._deliver
-            self.handle = node.create_subscription(msg_type, topic, deliver, qos, raw=True)
+            self.handle = node.create_subscription(msg_type, topic, self._deliver_with_info, qos, raw=True)
             self.topic_name: str = self.handle.topic_name
             self._node = node
             return
@@ -90,13 +110,31 @@ class DirectSubscription:
             self.handle = _rclpy.Subscription(node.handle, msg_type, topic, qos.get_c_qos_profile())
         self.topic_name = self.handle.get_topic_name()
 
-    def _deliver(self, data: bytes) -> None:
-        self.arrived += 1
-        self.callback(data)
+    def _count_gap(self, info: Any) -> None:
+        seq = info.get(SEQUENCE_KEY) if isinstance(info, dict) else None
+        if not isinstance(seq, int) or seq <= 0 or seq >= 1 << 62:  # unsupported by the rmw
+            return
+        if self._publishers == 0:  # delivered before the first dispatch read the count
+            self.refresh_publishers()
+        if self._publishers != 1:
+            self._last_seq = None
+            self.dropped_exact = False
+            return
+        if self._last_seq is not None and seq > self._last_seq + 1:
+            self.dropped += seq - self._last_seq - 1
+        self._last_seq = seq  # (a sequence going back: a new publisher, a new baseline)
 
     def _deliver_with_info(self, data: bytes, info: Any) -> None:
         self.arrived += 1
-        self.callback(data, info)
+        self._count_gap(info)
+        if self.with_info:
+            self.callback(data, info)
+        else:
+            self.callback(data)
+
+    def refresh_publishers(self) -> None:
+        """Read the matched publisher count (the gap counting needs exactly one)."""
+        self._publishers = self.get_publisher_count()
 
     def get_publisher_count(self) -> int:
         """Publishers matched with this subscription."""
@@ -114,8 +152,11 @@ class DirectSubscription:
                 got = self.handle.take_message(self.msg_type, True)
             if got is None:
                 break
+            if n == 0:
+                self.refresh_publishers()
             n += 1
             self.arrived += 1
+            self._count_gap(got[1])
             if self.with_info:
                 self.callback(got[0], got[1])
             else:
@@ -159,16 +200,23 @@ class DirectInputs:
     def _arrived(self) -> int:
         return sum(sub.arrived for sub in self._subs)
 
-    def dispatch(self) -> int:
-        """Take and handle what has arrived on every input; how many messages that was."""
+    def dispatch(self, limit: int = 1_000_000) -> int:
+        """Take and handle what has arrived on every input (at most ``limit`` messages per input
+        on the private path, ``limit`` times the inputs in all on the public one); how many
+        messages that was."""
         if self.path == "private":
-            return sum(sub.dispatch() for sub in self._subs)
+            return sum(sub.dispatch(limit) for sub in self._subs)
         carried, self._carried = self._carried, 0
         if self._executor is None or not self._subs:
             return carried
+        for sub in self._subs:
+            sub.refresh_publishers()
         before = self._arrived()
+        cap = limit * len(self._subs)
         while True:
             seen = self._arrived()
+            if seen - before >= cap:
+                return carried + seen - before
             self._executor.spin_once(timeout_sec=0.0)
             if self._arrived() == seen:
                 return carried + seen - before

@@ -28,7 +28,7 @@ from rclpy.signals import SignalHandlerOptions
 
 from ..errors import ConfigError, PiezoarmError, one_line
 from ..protocol import DEFAULT_NAMESPACE
-from .inputs import DirectInputs, DirectSubscription, RCLError, input_path
+from .inputs import TAKE_PER_PASS, DirectInputs, DirectSubscription, RCLError, input_path
 from .params import declare_params
 from .stop import StopRequest, stop_signals
 
@@ -183,7 +183,10 @@ def spin_until_deadline(node: PiezoNode, executor: Any) -> None:
         node.housekeeping_due = now + node.housekeeping_s
         executor.spin_once(timeout_sec=0.0)
         now = time.perf_counter()
-    if node.inputs.dispatch():
+    if node.inputs.dispatch(TAKE_PER_PASS):
+        due = node.deadline()
+        if due is not None and time.perf_counter() >= due:  # a flood does not starve the tick
+            node.on_deadline()
         return
     due = node.deadline()
     limit = max(node.housekeeping_due - now, 0.0)
@@ -191,14 +194,14 @@ def spin_until_deadline(node: PiezoNode, executor: Any) -> None:
         remaining = due - now
         if remaining <= node.busy_wait_s:
             while time.perf_counter() < due:
-                node.inputs.dispatch()
+                node.inputs.dispatch(TAKE_PER_PASS)
             node.on_deadline()
             return
         limit = min(limit, remaining - node.busy_wait_s)
     node.listened_at = time.monotonic()
     if node.inputs:
         node.inputs.wait(limit)
-        node.inputs.dispatch()
+        node.inputs.dispatch(TAKE_PER_PASS)
     else:
         executor.spin_once(timeout_sec=min(limit, SPIN_PERIOD_S) if due is not None else SPIN_PERIOD_S)
 
