@@ -193,7 +193,9 @@ class Command:
         label, value, taken = self.tag.resolve(k_now)
         data = array.array("d", self.values)
         if self.form == "wire":
-            return WIRES[len(data)].encode(value if value is not None else 0, np.array(data)), outcome(data, taken)
+            # the wire writes the value with the protocol's 10 digits, whatever the label's format
+            return (WIRES[len(data)].encode(value if value is not None else 0, np.array(data)),
+                    outcome(data, self.tag.kind == "past"))
         msg = Float64MultiArray()
         msg.layout.dim = [*self.dims, MultiArrayDimension(label=label, size=1, stride=1), *self.extra] \
             if self.dims else list(self.extra[:1])
