@@ -57,3 +57,21 @@ def test_realtime_applies_untagged_or_malformed_only_when_the_sender_rule_allows
     assert gate.admit(MALFORMED, u, running=True, step=7, awaiting=False, untagged_ok=True) is not None
     assert faults.kinds == ["rejected_untagged", "rejected_malformed_tag"]
     assert (gate.accepted, gate.late, gate.last_step) == (2, 0, None)
+
+
+def test_untagged_senders_rule_needs_every_publisher_listed() -> None:
+    from types import SimpleNamespace
+
+    from piezoarm_ros.ros.senders import UntaggedSenders
+
+    pubs: list[SimpleNamespace] = []
+    node = SimpleNamespace(get_publishers_info_by_topic=lambda topic: list(pubs))
+    rule = UntaggedSenders(node, "/piezoarm/piezo_voltages", ["teleop", "/piezoarm/joystick"], lambda: len(pubs))
+    assert not rule.allowed()  # no publisher at all
+    pubs.append(SimpleNamespace(node_namespace="/piezoarm", node_name="teleop"))
+    assert rule.allowed()
+    pubs.append(SimpleNamespace(node_namespace="/piezoarm", node_name="joystick"))
+    assert rule.allowed()
+    pubs.append(SimpleNamespace(node_namespace="/", node_name="bystander"))
+    assert not rule.allowed() and rule.publishers[0] == "/bystander"
+    assert not UntaggedSenders(node, "/t", [], lambda: 1).allowed()  # the default: never
