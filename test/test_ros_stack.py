@@ -291,7 +291,7 @@ def test_ctrl_c_stops_every_node_finishes_the_bag_and_exits_130(ros_env: dict[st
         if proc.poll() is None:
             proc.kill()
     assert proc.returncode == 130
-    assert err.rstrip().endswith("piezoarm sim: interrupted")
+    assert err.rstrip().endswith(f"piezoarm sim: interrupted: the bag {out} is finished")
     for node in ("plant", "controller", "recorder"):  # each child was stopped by the launcher
         assert re.search(rf"^\[{node}\] .*stopping on SIGINT", err, re.MULTILINE), err
     printed = {m.group(1): int(m.group(2)) for m in re.finditer(r"\[recorder\]\s+(/\S+): (\d+)", err)}
