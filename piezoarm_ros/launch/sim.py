@@ -48,11 +48,14 @@ from ..bag import BagReader
 from ..core.config import Config, load_config
 from ..core.lqr import design_lqr
 from ..core.model import build_model
+from ..core.runlimits import check_loop_dt, check_steps
 from ..core.simulate import Summary, summary_table
-from ..errors import BagError, ConfigError, NodeFailure
+from ..errors import ConfigError, NodeFailure
 from ..ros.stop import StopRequest, stop_signals
 from .dds import ros_env
-from .lease import DomainLease
+from .lease import DomainLease, OutputClaim
+from .interrupts import deferred
+from .outcome import bag_state, with_bag_state
 from .process import NodeProcess, node_command, nodes_params_file
 
 NODES = ("recorder", "controller", "plant")  # start order; stop order: plant, controller, recorder
@@ -133,16 +136,14 @@ def run_sim(
     if control and check_design:
         design_lqr(model)
     duration = cfg.simulation.duration_s if duration_s is None else float(duration_s)
-    if not duration > 0:
-        raise ConfigError(f"--duration: {duration_s!r} is not allowed (allowed: a number > 0)")
+    check_steps(duration, cfg.simulation.dt_s, "--duration" if duration_s is not None else "simulation.duration_s")
+    check_loop_dt(cfg)
     out_dir = Path(out)
-    if out_dir.exists() and (not out_dir.is_dir() or any(out_dir.iterdir())):
-        raise BagError(f"{out_dir}: exists and is not an empty directory (choose another --out)")
     if baseline is not None:
         BagReader(baseline).close()  # a bad baseline bag fails now, not after the run
     cfg_path = str(Path(config).resolve())
     node_params: dict[str, dict[str, Any]] = {
-        "recorder": {"output": str(out_dir.resolve())},
+        "recorder": {"output": str(out_dir.resolve()), "config": str(Path(config).resolve())},
         "controller": {"config": cfg_path, "mode": mode, "control_enabled": bool(control)},
         "plant": {"config": cfg_path, "mode": mode, "duration_s": duration, "wait_for_recorder": True},
     }
@@ -153,20 +154,27 @@ def run_sim(
     params_file = nodes_params_file()
     t0 = time.monotonic()
     # SIGINT and SIGTERM to the launcher raise KeyboardInterrupt: it owns its children and must stop them
-    with DomainLease(domain_id) as lease, stop_signals(StopRequest(interrupt=True)), \
+    # (deferred while a child is being started and while the children are stopped: see launch/interrupts.py)
+    stop = StopRequest(interrupt=True)
+    with OutputClaim(out_dir) as claim, DomainLease(domain_id) as lease, stop_signals(stop), \
             tempfile.TemporaryDirectory(prefix="piezoarm-run-") as run_dir:
         env = ros_env(lease.domain_id)
         procs: dict[str, NodeProcess] = {}
         try:
             for node in NODES:
-                procs[node] = NodeProcess(node, node_command(node, node_params[node], params_file=params_file), env, log,
-                                          NICENESS.get(node, 0),
-                                          Path(run_dir) / "plant.ready" if node == "plant" else None)
+                with deferred(stop):
+                    procs[node] = NodeProcess(node, node_command(node, node_params[node], params_file=params_file),
+                                              env, log, NICENESS.get(node, 0),
+                                              Path(run_dir) / "plant.ready" if node == "plant" else None)
             failure = _wait_for_plant(procs, timeout_s, log)
             early = {node: procs[node].returncode for node in ("controller", "recorder")}
-            codes = _stop_in_order(procs)
-        except BaseException:  # Ctrl-C (KeyboardInterrupt) or a launcher error: stop everything, in order
+            with deferred(stop):
+                codes = _stop_in_order(procs)
+        except BaseException as exc:  # Ctrl-C (KeyboardInterrupt) or a launcher error: stop everything, in order
+            stop.interrupt = False  # a second Ctrl-C while the recorder drains is noted, the stop goes on
             _stop_in_order(procs)
+            if isinstance(exc, KeyboardInterrupt):
+                raise KeyboardInterrupt(bag_state(out_dir, claim)) from None
             raise
         for node in ("controller", "recorder"):
             if failure is None and early[node] is not None:
@@ -177,10 +185,7 @@ def run_sim(
             plant_failure = procs["plant"].failure("", codes["plant"])
             failure = plant_failure if failure is None else NodeFailure(f"{failure}; {plant_failure}")
         if failure is not None:
-            if not (out_dir / "metadata.yaml").is_file():
-                failure = NodeFailure(f"{failure}; the bag is incomplete: `piezoarm bag recover {out_dir}` "
-                                      "completes it up to the recorder's last flush")
-            raise failure
+            raise with_bag_state(failure, out_dir, claim)
     wall = time.monotonic() - t0
     with BagReader(out_dir) as reader:
         counts = {t: i.message_count for t, i in reader.topics.items()}

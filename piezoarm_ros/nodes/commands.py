@@ -10,6 +10,9 @@ has rejected malformed ones). A command is
 
 - rejected as ``unsolicited`` while no step runs, or (realtime) tagged with a step not published
   (negative or ahead of the last one);
+- rejected as ``malformed_tag`` (a layout or ``step=`` label that :func:`~piezoarm_ros.protocol.step_of`
+  refuses) or ``untagged`` in lockstep always, in realtime unless the sender rule allows it
+  (``untagged_ok``, :mod:`piezoarm_ros.ros.senders`): then it is held as an untagged command;
 - clamped (counted) where any ``|u_i|`` exceeds its limit: ``±voltage_limit_v`` for the patches,
   each motor's ``±torque_limit_nm`` (a disabled input's limit is 0: it is held at 0);
 - (lockstep) rejected as ``stale`` unless it answers the one step the plant waits for and its
@@ -28,7 +31,13 @@ from typing import Any
 import numpy as np
 
 from ..core.model import TORQUE_NAMES, Model
+from ..protocol import MALFORMED
 from ..ros.wire import ArrayWire, aligned_empty
+
+REJECTED_KINDS = ("wrong_length", "nan", "inf", "stale", "unsolicited", "undecodable", "oversized",
+                  "malformed_tag", "untagged")
+"""Every ``rejected_<kind>`` the plant counts per stream in ``/diagnostics`` (the gate's and
+:func:`~piezoarm_ros.ros.wire.decode_checked`'s)."""
 
 
 class CommandGate:
@@ -51,13 +60,24 @@ class CommandGate:
         self.watchdog_fired = False
         self.watchdog_trips = 0
 
-    def admit(self, tag: int | None, u: np.ndarray, *, running: bool, step: int, awaiting: bool) -> np.ndarray | None:
-        """The values to apply (clamped) for a command tagged ``tag`` while the plant is at step
-        ``step`` (``awaiting``: lockstep, waiting for this stream's answer); None if it is rejected."""
+    def admit(self, tag: int | None, u: np.ndarray, *, running: bool, step: int, awaiting: bool,
+              untagged_ok: bool = False) -> np.ndarray | None:
+        """The values to apply (clamped) for a command tagged ``tag`` (None: untagged,
+        :data:`~piezoarm_ros.protocol.MALFORMED`) while the plant is at step ``step`` (``awaiting``:
+        lockstep, waiting for this stream's answer; ``untagged_ok``: realtime, the sender rule
+        allows an untagged command); None if it is rejected."""
         what = self.what
         if not running:
             self.faults.report("rejected_unsolicited", f"{what} tagged step {tag} while no step is running")
             return None
+        if tag is None or tag == MALFORMED:
+            if self.mode == "lockstep" or not untagged_ok:
+                kind = "untagged" if tag is None else "malformed_tag"
+                self.faults.report(f"rejected_{kind}", f"{kind.replace('_', ' ')} {what}: not applied ("
+                                   + ("lockstep applies only the tag of the awaited step)" if self.mode == "lockstep"
+                                      else "no untagged_from rule allows its sender)"))
+                return None
+            tag = None
         if self.mode == "realtime" and tag is not None and not 0 <= tag <= step:
             self.faults.report("rejected_unsolicited", f"{what} tagged step {tag}, a step not published "
                                f"(the last one is {step}): not applied")
@@ -87,6 +107,8 @@ class CommandStream:
     part: np.ndarray  # a view into CommandStreams.u
     answered: bool = field(default=False)
     """Lockstep: this stream's command for the awaited step was accepted."""
+    senders: Any = None
+    """Realtime: the ``untagged_from`` rule of its topic (:class:`~piezoarm_ros.ros.senders.UntaggedSenders`)."""
 
 
 class CommandStreams:
@@ -118,10 +140,11 @@ class CommandStreams:
             s.answered = False
 
     def accept(self, stream: CommandStream, tag: int | None, u: np.ndarray, *, running: bool, step: int,
-               awaiting: bool) -> bool:
+               awaiting: bool, untagged_ok: bool = False) -> bool:
         """Gate one decoded command of ``stream``; if admitted, it becomes that stream's part of
         :attr:`u`. True if it was admitted."""
-        got = stream.gate.admit(tag, u, running=running, step=step, awaiting=awaiting and not stream.answered)
+        got = stream.gate.admit(tag, u, running=running, step=step, awaiting=awaiting and not stream.answered,
+                                untagged_ok=untagged_ok)
         if got is None:
             return False
         np.copyto(stream.part, got)
@@ -169,6 +192,6 @@ class CommandStreams:
             "torques_watchdog": "fired" if g.watchdog_fired else "ok", "torques_watchdog_trips": g.watchdog_trips,
             "torques_last_step": "none" if g.last_step is None else g.last_step,
         }
-        for kind in ("wrong_length", "nan", "inf", "stale", "unsolicited", "undecodable"):
+        for kind in REJECTED_KINDS:
             values[f"torques_rejected_{kind}"] = g.faults.counts.get(f"rejected_{kind}", 0)
         return values

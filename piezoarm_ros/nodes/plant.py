@@ -39,10 +39,11 @@ the newest command held; an answer older than the last published step counts as 
 command for ``command_timeout_s`` while the plant was listening fires the watchdog of that
 stream: zero volts (``applied_voltages`` shows them), or zero torques, until commands come back.
 
-Commands with a wrong length, NaN/infinity, undecodable bytes or a step not published are
-rejected, counted by kind (``rejected_<kind>``, ``torques_rejected_<kind>`` in ``/diagnostics``)
-and warned about (at most once a second per kind); values beyond the limits of ``actuators`` are
-clamped and counted.
+Commands with a wrong length, NaN/infinity, undecodable or oversized bytes, a malformed step tag
+(lockstep: also untagged; realtime: untagged or malformed unless ``untagged_from`` allows the
+sender, :mod:`piezoarm_ros.ros.senders`) or a step not published are rejected, counted by kind
+(``rejected_<kind>``, ``torques_rejected_<kind>`` in ``/diagnostics``) and warned about (at most
+once a second per kind); values beyond the limits of ``actuators`` are clamped and counted.
 ``/diagnostics`` also gives the published count per topic (to check a bag against), the last
 accepted command's step, the watchdog, the tick timing and the round trip.
 """
@@ -60,8 +61,9 @@ from sensor_msgs.msg import JointState
 from std_msgs.msg import Float64MultiArray
 
 from ..core.arm import JOINT_NAMES
+from ..core.runlimits import check_steps
 from . import PLANT_RUNNING, announce_ready
-from .commands import CommandStream, CommandStreams
+from .commands import REJECTED_KINDS, CommandStream, CommandStreams
 from ..protocol import (
     APPLIED_TOPIC, APPLIED_TORQUE_TOPIC, CLOCK_TOPIC, DIAGNOSTICS_TOPIC, JOINT_TOPIC, MODES, STATE_LABEL,
     STATE_TOPIC, TIP_LABEL, TIP_TOPIC, TORQUE_TOPIC, VOLTAGE_TOPIC,
@@ -69,6 +71,7 @@ from ..protocol import (
 from ..ros.diagnostics import FaultCounter, Histogram, diagnostic_status
 from ..ros.libc import set_timer_slack
 from ..ros.params import load_model, param
+from ..ros.senders import UntaggedSenders
 from ..ros.qos import DIAGNOSTICS_QOS, stream_qos
 from ..ros.spin import PiezoNode, run_node
 from ..ros.wire import ArrayWire, ClockWire, JointStateWire, aligned, aligned_empty, decode_checked, stamp
@@ -101,6 +104,9 @@ class PlantParams:
     diagnostics_period_s: float = param("wall period of /diagnostics (s)", 1.0, lo=0.01)
     busy_wait_s: float = param("realtime: wait the last this much before each tick actively (s): ticks "
                                "on time at the price of CPU; 0 = sleep only", 0.0002, lo=0.0, hi=0.01)
+    untagged_from: tuple[str, ...] = param("realtime: nodes (/ns/name or name) whose untagged commands are applied "
+                                           "while they are the only publishers of piezo_voltages (empty: none; "
+                                           "lockstep never applies one)", ())
 
 
 class Plant(PiezoNode):
@@ -117,7 +123,7 @@ class Plant(PiezoNode):
         self.dt = cfg.simulation.dt_s
         self.dt_ns = int(round(self.dt * 1e9))
         self.limit = cfg.actuators.patches.voltage_limit_v
-        self.n_steps: int | None = int(round(p.duration_s / self.dt)) if p.duration_s > 0 else None
+        self.n_steps: int | None = check_steps(p.duration_s, self.dt, "parameter duration_s") if p.duration_s != 0 else None
         self.timeout = p.command_timeout_s or DEFAULT_TIMEOUT_S[p.mode]
         self.faults = FaultCounter(self.get_logger())
         self.streams = CommandStreams(p.mode, model, lambda key: self.faults if key == "commands" else
@@ -148,6 +154,8 @@ class Plant(PiezoNode):
             Float64MultiArray, VOLTAGE_TOPIC, self._on_command,
             stream_qos(p.mode, depth=p.qos_depth, subscriber_newest=p.mode == "realtime"))
         self._voltage_topic = self._sub_cmd.topic_name
+        self.streams.voltages.senders = UntaggedSenders(self, self._voltage_topic, p.untagged_from,
+                                                        self._sub_cmd.get_publisher_count)
         self._sub_torque = self._pub_applied_torque = None
         if self.streams.torques is not None:
             ts = self.streams.torques
@@ -155,6 +163,7 @@ class Plant(PiezoNode):
                 Float64MultiArray, TORQUE_TOPIC, lambda data: self._on_command(data, ts),
                 stream_qos(p.mode, depth=p.qos_depth, subscriber_newest=p.mode == "realtime"))
             ts.topic = self._sub_torque.topic_name
+            ts.senders = UntaggedSenders(self, ts.topic, p.untagged_from, self._sub_torque.get_publisher_count)
             if p.mode == "realtime":
                 self._pub_applied_torque = self.create_publisher(Float64MultiArray, APPLIED_TORQUE_TOPIC, stream)
         # messages go out and come in as CDR bytes of fixed layouts (ros.wire.ArrayWire)
@@ -292,12 +301,12 @@ class Plant(PiezoNode):
         stream = stream or self.streams.voltages
         gate = stream.gate
         gate.received += 1
-        checked = decode_checked(stream.wire, data, gate.faults, gate.what)
+        checked = decode_checked(stream.wire, data, gate.faults, gate.what, keep_malformed=True)
         if checked is None:
             return
         tag, u = checked
         if not self.streams.accept(stream, tag, u, running=self.running and not self.finished, step=self.k,
-                                   awaiting=self._awaiting):
+                                   awaiting=self._awaiting, untagged_ok=self._untagged_ok(tag, stream)):
             return
         if self.params.mode == "lockstep":
             if not self.streams.all_answered():
@@ -318,6 +327,11 @@ class Plant(PiezoNode):
             t_pub = self._pub_times[tag % RING]
             if tag <= self.k and math.isfinite(t_pub):
                 self.rtt_us.add((now - t_pub) * 1e6)
+
+    def _untagged_ok(self, tag: int | None, stream: CommandStream) -> bool:
+        """Realtime: the sender rule (:mod:`piezoarm_ros.ros.senders`) of ``stream``'s topic for an
+        untagged command."""
+        return self.params.mode == "realtime" and (tag is None or tag < 0) and stream.senders.allowed()
 
     def _tick(self) -> None:
         """Realtime tick: step with the held command (zero when the watchdog fired), publish.
@@ -397,8 +411,10 @@ class Plant(PiezoNode):
             "last_command_step": "none" if self.commands.last_step is None else self.commands.last_step,
             "input_path": self.inputs.path,
             **self.streams.diagnostics(),
+            "commands_dropped": self._sub_cmd.dropped, "commands_dropped_exact": self._sub_cmd.dropped_exact,
+            **({"torques_dropped": self._sub_torque.dropped} if self._sub_torque is not None else {}),
         }
-        for kind in ("wrong_length", "nan", "inf", "stale", "unsolicited", "undecodable"):
+        for kind in REJECTED_KINDS:
             values[f"rejected_{kind}"] = self.faults.counts.get(f"rejected_{kind}", 0)
         if self.params.mode == "realtime":
             values.update({
