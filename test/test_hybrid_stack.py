@@ -212,8 +212,9 @@ def test_plant_rejects_bad_torques_clamps_and_waits_for_both_streams(
     assert plant.exit_code == 0 and plant.k == 10
     assert v["commands_accepted"] == 11 and v["commands_clamped"] == 0 and v["commands_rejected"] == 0
     assert v["torques_accepted"] == 11 and v["torques_clamped"] == 11
+    # the stale answer to step k - 1: at step 0 its tag (step -1) is not a well-formed step tag
     assert (v["torques_rejected_wrong_length"], v["torques_rejected_nan"], v["torques_rejected_inf"],
-            v["torques_rejected_stale"]) == (11, 11, 11, 11)
+            v["torques_rejected_stale"], v["torques_rejected_malformed_tag"]) == (11, 11, 11, 10, 1)
     # what was applied: the clamped torque, against the plant's own matrices
     disc = model.discrete(model.config.simulation.dt_s, with_torques=True)
     x = model.arm.initial_state()
