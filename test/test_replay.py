@@ -24,6 +24,7 @@ from conftest import REPO, TESTBED
 
 from piezoarm_ros import cli
 from piezoarm_ros.bag import BagReader, BagWriter, QosProfile
+from piezoarm_ros.protocol import format_step
 
 rclpy = pytest.importorskip("rclpy")
 
@@ -50,7 +51,7 @@ def float_array(label: str, values: Any, step: int) -> Float64MultiArray:
     """A Float64MultiArray laid out as the plant's, with the step tag."""
     msg = Float64MultiArray(data=[float(v) for v in values])
     msg.layout.dim = [MultiArrayDimension(label=label, size=len(msg.data), stride=len(msg.data)),
-                      MultiArrayDimension(label=f"step={step}", size=1, stride=1)]
+                      MultiArrayDimension(label=format_step(step), size=1, stride=1)]
     return msg
 
 

@@ -447,7 +447,8 @@ def test_plant_rejects_bad_commands_and_keeps_stepping(ros_context: Any) -> None
     assert plant.exit_code == 0 and plant.k == 10
     assert values["commands_accepted"] == 11 and values["commands_clamped"] == 11
     assert values["rejected_wrong_length"] == 11 and values["rejected_nan"] == 11 and values["rejected_inf"] == 11
-    assert values["rejected_stale"] == 11
+    # the previous step's tag is stale, except at step 0: "step=-000000001" is no step tag at all
+    assert values["rejected_stale"] == 10 and values["rejected_malformed_tag"] == 1
     assert np.isfinite(plant.x).all()
     plant.destroy_node()
     fake.destroy_node()

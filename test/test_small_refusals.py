@@ -118,7 +118,7 @@ def test_sim_records_the_configuration_and_replay_refuses_another_plant(piezoarm
         assert reader.custom_data[CONFIG_KEY] == TESTBED.read_text()
         assert reader.custom_data[DT_KEY] == "0.001"
     other = _config(tmp_path, "other", simulation__dt_s=0.002, controller__dt_s=0.002)
-    plant = start_node("plant", config=str(other), duration_s=0.2)
+    plant = start_node("plant", config=str(other), duration_s=20.0)
     res = subprocess.run([sys.executable, "-m", "piezoarm_ros.cli", "replay", str(bag), "--topics",
                           "/piezoarm/piezo_voltages", "--lockstep-with", "/piezoarm/state", "--lockstep-timeout", "60"],
                          cwd=REPO, env=ros_env, capture_output=True, text=True, timeout=120, stdin=subprocess.DEVNULL)

@@ -8,13 +8,17 @@ voltages answer the recorded states, not another model's.
 """
 from __future__ import annotations
 
+import time
 from typing import Any
 
 from ..core.config import load_config
 from ..core.provenance import config_mismatch, recorded_config
 from ..errors import ConfigError
 
-ASK_TIMEOUT_S = 5.0
+UNKNOWN_NAME = "_NODE_NAME_UNKNOWN_"
+"""rmw's node name of an endpoint whose participant's names have not arrived yet."""
+ASK_TIMEOUT_S = 15.0
+"""How long a publisher's parameter service gets to answer (wall s; a loaded machine is slow)."""
 
 
 def _plant_config_path(node: Any, executor: Any, fq_name: str, timeout_s: float) -> str | None:
@@ -37,13 +41,25 @@ def _plant_config_path(node: Any, executor: Any, fq_name: str, timeout_s: float)
                 node.destroy_client(value)
 
 
-def check_plants(node: Any, executor: Any, publishers: list[Any], custom_data: dict[str, str], bag: str,
+def _named_publishers(node: Any, executor: Any, topic: str, timeout_s: float) -> list[Any]:
+    """The publishers of ``topic`` once the graph knows their node names (a participant's names
+    arrive after its endpoints), or as they are after ``timeout_s``."""
+    deadline = time.monotonic() + timeout_s
+    while True:
+        infos = node.get_publishers_info_by_topic(topic)
+        if all(i.node_name != UNKNOWN_NAME for i in infos) or time.monotonic() > deadline:
+            return [i for i in infos if i.node_name != UNKNOWN_NAME]
+        executor.spin_once(timeout_sec=0.05)
+
+
+def check_plants(node: Any, executor: Any, topic: str, custom_data: dict[str, str], bag: str,
                  timeout_s: float = ASK_TIMEOUT_S) -> None:
-    """:class:`ConfigError` if a plant among ``publishers`` (topic endpoint infos) runs another
-    configuration or ``dt`` than the one recorded in the bag (nothing to check without one)."""
+    """:class:`ConfigError` if a plant publishing ``topic`` runs another configuration or ``dt``
+    than the one recorded in the bag (nothing to check without one)."""
     recorded = recorded_config(custom_data, bag)
     if recorded is None:
         return
+    publishers = _named_publishers(node, executor, topic, timeout_s)
     for fq in sorted({f"{i.node_namespace.rstrip('/')}/{i.node_name}" for i in publishers}):
         path = _plant_config_path(node, executor, fq, timeout_s)
         if path is None:

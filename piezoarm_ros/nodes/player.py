@@ -244,7 +244,7 @@ class Player:
         types = sorted({i.topic_type for i in infos})
         if len(types) != 1:
             raise ConfigError(f"--lockstep-with {name}: publishers of several types ({', '.join(types)})")
-        check_plants(self.node, self._executor, infos, self.reader.custom_data, str(self.reader.path))
+        check_plants(self.node, self._executor, name, self.reader.custom_data, str(self.reader.path))
         qos = compatible_qos([i.qos_profile for i in infos], transient_local=False)
         return self.node.create_subscription(message_class(types[0]), name, self._on_trigger, qos, raw=True)
 
