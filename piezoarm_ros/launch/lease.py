@@ -55,6 +55,17 @@ def _claim(path: Path) -> int | None:
     raise ConfigError(f"{path}: keeps being replaced while it is claimed: refused")
 
 
+def _give_back(path: Path, fd: int) -> None:
+    """Remove the lock file ``path`` while still holding its lock (so no one claims the removed
+    file: :func:`_claim` checks the inode), then let go of it."""
+    try:
+        os.unlink(path)
+    except OSError:
+        pass
+    fcntl.flock(fd, fcntl.LOCK_UN)
+    os.close(fd)
+
+
 class DomainLease:
     """An exclusive claim on a ROS domain id among the runs of this machine.
 
@@ -93,10 +104,7 @@ class DomainLease:
         """Give the domain back and remove its lock file (safe to call twice)."""
         if self._fd is None:
             return
-        try:
-            os.unlink(self.path)  # still holding the lock: no one claims the removed file
-        except OSError:
-            pass
+        fd, self._fd = self._fd, None
         try:
             released = _released(self.directory)
             released[self.domain_id] = time.time()
@@ -104,9 +112,7 @@ class DomainLease:
                        "".join(f"{d} {t:.3f}\n" for d, t in sorted(released.items()) if d in DOMAIN_IDS))
         except ConfigError:
             pass  # only the preference order is lost
-        fcntl.flock(self._fd, fcntl.LOCK_UN)
-        os.close(self._fd)
-        self._fd = None
+        _give_back(self.path, fd)
 
     def __enter__(self) -> DomainLease:
         return self
@@ -164,15 +170,9 @@ class OutputClaim:
 
     def release(self) -> None:
         """Give the claim back and remove its lock file (safe to call twice)."""
-        if self._fd is None:
-            return
-        try:
-            os.unlink(self.path)
-        except OSError:
-            pass
-        fcntl.flock(self._fd, fcntl.LOCK_UN)
-        os.close(self._fd)
-        self._fd = None
+        if self._fd is not None:
+            fd, self._fd = self._fd, None
+            _give_back(self.path, fd)
 
     def __enter__(self) -> OutputClaim:
         return self
