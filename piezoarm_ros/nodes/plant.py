@@ -10,8 +10,7 @@ unless said:
   + elastic rotation ``Δθ`` across the joint (rad), velocity (rad/s), effort = the joint's total
   moment on its inboard side, spring plus motor, ``k_θ Δθ - τ`` (N·m; ``τ`` the motor torque
   held over the step that ends at this sample, ``u_{k-1}``: 0 at step 0, for the wrist and a
-  disabled motor); stamp =
-  simulation time, ``frame_id = "world"``;
+  disabled motor); stamp = simulation time, ``frame_id = "world"``;
 - ``/clock``: simulation time ``k dt``; ``/diagnostics`` every ``diagnostics_period_s`` (wall);
 - ``applied_voltages`` (realtime only): the ``u_k`` of ``X_{k+1} = Φ X_k + Γ0 u_k`` (V, one per
   patch, clamped; zeros while the watchdog has fired), tagged ``step=k``, ``k = 0..N-1``;
@@ -27,8 +26,7 @@ The Float64MultiArray topics carry the step tag ``dim[1] = ("step=0000000042", 1
 **lockstep** (default): after the controller (and, with ``wait_for_recorder``, a recorder on
 every topic) has matched for ``settle_s``, for ``k = 0..N`` (``N = round(duration_s / dt)``):
 publish ``X_k``, wait for the one command tagged ``step=k`` on every enabled command stream,
-and (``k < N``) step
-``X_{k+1} = Φ X_k + Γ0 u_k``: the ``X``, ``U`` and ``tip`` of
+and (``k < N``) step ``X_{k+1} = Φ X_k + Γ0 u_k``: the ``X``, ``U`` and ``tip`` of
 :func:`~piezoarm_ros.core.simulate.simulate_sampled`, ``N + 1`` messages per topic. A command
 tagged with another step (stale, repeated, a second controller) is rejected and counted, so no
 step is lost, doubled or answered twice; no answer within ``command_timeout_s`` ends the run
