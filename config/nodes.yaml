@@ -14,6 +14,8 @@
     qos_depth: 1000             # realtime: KEEP_LAST depth of the published streams
     diagnostics_period_s: 1.0
     busy_wait_s: 0.0002         # realtime: wait actively the last 0.2 ms before each tick
+    marker_rate_hz: 30.0        # arm_markers per simulated second (0 = none)
+    marker_amplification: 10.0  # deflection drawn 10x: 1 cm shows as 10 cm
 /**/controller:
   ros__parameters:
     mode: lockstep
@@ -32,3 +34,5 @@
     drain_limit_s: 1.0          # ... but at most this long
     batch_period_s: 0.005       # take the arrived messages in batches every 5 ms (0 = one by one)
     trim_period_s: 5.0          # hand freed heap pages back to the OS every 5 s (glibc malloc_trim; 0 = never)
+    time_source: wall           # wall | simulation (`piezoarm sim --mode lockstep` sets simulation)
+    reorder_window_s: 1.0       # simulation: hold messages this much simulated time to write them in order

@@ -25,6 +25,7 @@ TIP_TOPIC = "tip_state"
 JOINT_TOPIC = "joint_states"
 VOLTAGE_TOPIC = "piezo_voltages"
 APPLIED_TOPIC = "applied_voltages"
+MARKER_TOPIC = "arm_markers"
 CLOCK_TOPIC = "/clock"
 DIAGNOSTICS_TOPIC = "/diagnostics"
 

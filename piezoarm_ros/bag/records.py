@@ -34,7 +34,7 @@ U64_LIMIT = 1 << 64
 _INFINITE = {"sec": 9223372036, "nsec": 854775807}
 """RMW_DURATION_INFINITE as rosbag2 writes it for deadline, lifespan and lease duration."""
 
-History = Literal["keep_last", "keep_all"]
+History = Literal["keep_last", "keep_all", "unknown"]
 Reliability = Literal["reliable", "best_effort"]
 Durability = Literal["volatile", "transient_local"]
 
@@ -51,7 +51,8 @@ class QosProfile:
     Parameters
     ----------
     history
-        ``'keep_last'`` or ``'keep_all'``.
+        ``'keep_last'``, ``'keep_all'`` or ``'unknown'`` (what DDS discovery reports for
+        another process's publisher, which rosbag2's recorder stores as it is).
     depth
         Queue depth (non-negative).
     reliability

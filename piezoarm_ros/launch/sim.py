@@ -24,6 +24,12 @@ A node that exits early or with an error makes the run end with
   ``piezoarm bag recover OUT``;
 - the **plant** failing: the others are stopped.
 
+Lockstep runs are in simulated time: the controller and the recorder get ``use_sim_time`` (the
+plant publishes ``/clock``), the recorder writes each message at its simulated time
+(``time_source: simulation``, :mod:`piezoarm_ros.ros.simtime`), so two runs of one
+configuration into the same output name give byte-identical files. The wall-clock figures
+(steps/s, round trip, the launcher's wall time) go to ``OUT/run.json`` and to the console.
+
 Ctrl-C stops every child, finishes the bag and ends with exit code 130. Finally the run's
 summary is read back from the bag (tip RMS and peak displacement in X and Y, peak voltage),
 with the ratios to a ``--baseline`` bag when one is given.
@@ -35,6 +41,7 @@ knows the plant's run has started when the plant creates its ready file
 """
 from __future__ import annotations
 
+import json
 import os
 import sys
 import tempfile
@@ -143,6 +150,9 @@ def run_sim(
         "controller": {"config": cfg_path, "mode": mode, "control_enabled": bool(control)},
         "plant": {"config": cfg_path, "mode": mode, "duration_s": duration, "wait_for_recorder": True},
     }
+    if mode == "lockstep":  # simulated time: a deterministic bag
+        node_params["recorder"].update(time_source="simulation", step_dt_s=cfg.simulation.dt_s, use_sim_time=True)
+        node_params["controller"]["use_sim_time"] = True
     for node, extra in (params or {}).items():
         if node not in node_params:
             raise ConfigError(f"--param: unknown node {node!r} (allowed: {', '.join(NODES)})")
@@ -153,6 +163,7 @@ def run_sim(
     with DomainLease(domain_id) as lease, stop_signals(StopRequest(interrupt=True)), \
             tempfile.TemporaryDirectory(prefix="piezoarm-run-") as run_dir:
         env = ros_env(lease.domain_id)
+        node_params["plant"].setdefault("run_report", str(Path(run_dir) / "plant.json"))
         procs: dict[str, NodeProcess] = {}
         try:
             for node in NODES:
@@ -178,13 +189,29 @@ def run_sim(
                 failure = NodeFailure(f"{failure}; the bag is incomplete: `piezoarm bag recover {out_dir}` "
                                       "completes it up to the recorder's last flush")
             raise failure
-    wall = time.monotonic() - t0
+        wall = time.monotonic() - t0
+        _write_run_json(out_dir, Path(node_params["plant"]["run_report"]), wall, log)
     with BagReader(out_dir) as reader:
         counts = {t: i.message_count for t, i in reader.topics.items()}
     summary = bag_summary(out_dir, "controlled" if control else "uncontrolled", cfg)
     base = bag_summary(baseline, f"baseline {Path(baseline).name}"[:22], cfg) if baseline is not None else None
     table = summary_table([base, summary] if base else [summary], baseline=base)
     return SimResult(out_dir, lease.domain_id, codes, counts, summary, base, wall, table)
+
+
+def _write_run_json(out_dir: Path, plant_report: Path, wall_s: float, log: IO[str] | None) -> None:
+    """``OUT/run.json``: the run's wall-clock figures (the plant's and the launcher's), kept out
+    of the bag so that a lockstep bag is the same file every time; also one console line."""
+    try:
+        figures = json.loads(plant_report.read_text())
+    except (OSError, ValueError):
+        figures = {}
+    figures["launcher_wall_s"] = wall_s
+    (out_dir / "run.json").write_text(json.dumps(figures, indent=2, sort_keys=True) + "\n")
+    if log is not None:
+        rate = figures.get("steps_per_s")
+        print(f"[launch] wall {wall_s:.2f} s" + (f", {rate:.0f} steps/s" if isinstance(rate, (int, float)) else "")
+              + f" (run.json in {out_dir})", file=log, flush=True)
 
 
 def _stop_in_order(procs: dict[str, NodeProcess]) -> dict[str, int]:

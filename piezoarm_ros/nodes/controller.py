@@ -14,6 +14,11 @@ NaN/infinity is rejected (counted, rate-limited warning) and not answered.
 
 In ``lockstep`` mode the controller reads every state (KEEP_ALL); in ``realtime`` it keeps only
 the newest one (KEEP_LAST 1), so it never works on stale states.
+
+Lockstep runs are in simulated time (the launcher sets ``use_sim_time``): the one
+``/diagnostics`` message, at the stop, is stamped with the time of the last state answered
+(its step tag times ``dt``), so the bag stays deterministic (:mod:`piezoarm_ros.ros.simtime`);
+realtime publishes every ``diagnostics_period_s`` (wall).
 """
 from __future__ import annotations
 
@@ -21,6 +26,7 @@ from dataclasses import dataclass
 from typing import Any
 
 import numpy as np
+from builtin_interfaces.msg import Time
 from diagnostic_msgs.msg import DiagnosticArray, DiagnosticStatus
 from rcl_interfaces.msg import SetParametersResult
 from rclpy.parameter import Parameter
@@ -32,7 +38,7 @@ from ..ros.diagnostics import FaultCounter, diagnostic_status
 from ..ros.params import load_model, param
 from ..ros.qos import DIAGNOSTICS_QOS, stream_qos
 from ..ros.spin import PiezoNode, run_node
-from ..ros.wire import ArrayWire, aligned, aligned_empty, as_doubles, decode_checked, float_array, set_step
+from ..ros.wire import ArrayWire, aligned, aligned_empty, as_doubles, decode_checked, float_array, set_step, stamp
 
 
 @dataclass(frozen=True)
@@ -76,7 +82,10 @@ class Controller(PiezoNode):
             Float64MultiArray, STATE_TOPIC, self._on_state,
             stream_qos(p.mode, depth=p.qos_depth, subscriber_newest=p.mode == "realtime"))
         self._pub_diag = self.create_publisher(DiagnosticArray, DIAGNOSTICS_TOPIC, DIAGNOSTICS_QOS)
-        self.create_timer(p.diagnostics_period_s, self._publish_diagnostics)
+        self._dt_ns = int(round(cfg.simulation.dt_s * 1e9))
+        self._last_step = 0
+        if p.mode == "realtime":
+            self.create_timer(p.diagnostics_period_s, self._publish_diagnostics)
         self.add_on_set_parameters_callback(self._on_parameters)
         freq, zeta = damping_ratios(design.poles, design.dt if design.design == "discrete" else None)
         modes = ", ".join(f"{f:.4g} Hz zeta {z:.3g}" for f, z in zip(freq[: p.log_modes], zeta[: p.log_modes]))
@@ -107,6 +116,7 @@ class Controller(PiezoNode):
         else:
             u = self._zero
         if tag is not None:
+            self._last_step = tag
             self.publish_waiting(self._pub, self._wire_cmd.encode(tag, u))
         else:  # an untagged state (a third-party publisher): an untagged answer
             msg = float_array(self._label, u.size)
@@ -121,7 +131,11 @@ class Controller(PiezoNode):
 
     def _publish_diagnostics(self) -> None:
         msg = DiagnosticArray()
-        msg.header.stamp = self.get_clock().now().to_msg()
+        if self.params.mode == "lockstep":
+            sec, nsec = stamp(self._last_step * self._dt_ns)
+            msg.header.stamp = Time(sec=sec, nanosec=nsec)
+        else:
+            msg.header.stamp = self.get_clock().now().to_msg()
         msg.status = [diagnostic_status(
             f"{self.get_fully_qualified_name()}: controller", DiagnosticStatus.OK,
             "control on" if self.control_enabled else "control off (zero volts)",

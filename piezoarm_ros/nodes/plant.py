@@ -12,6 +12,8 @@ unless said:
 - ``/clock``: simulation time ``k dt``; ``/diagnostics`` every ``diagnostics_period_s`` (wall);
 - ``applied_voltages`` (realtime only): the ``u_k`` of ``X_{k+1} = Φ X_k + Γ0 u_k`` (V, one per
   patch, clamped; zeros while the watchdog has fired), tagged ``step=k``, ``k = 0..N-1``;
+- ``arm_markers`` (visualization_msgs/MarkerArray, every ``1 / marker_rate_hz`` of simulated
+  time): the deformed arm, amplified, patches and motors coloured (:mod:`piezoarm_ros.ros.markers`);
 - subscribed, ``piezo_voltages``: one voltage per patch (V) in the order of ``piezo.elements``.
 
 The Float64MultiArray topics carry the step tag ``dim[1] = ("step=0000000042", 1, 1)``
@@ -36,6 +38,12 @@ rejected, counted by kind (``rejected_<kind>`` in ``/diagnostics``) and warned a
 a second per kind); values beyond ``controller.voltage_limit_v`` are clamped and counted.
 ``/diagnostics`` also gives the published count per topic (to check a bag against), the last
 accepted command's step, the watchdog, the tick timing and the round trip.
+
+Simulated time in lockstep: every stamp (``/diagnostics`` included) is ``k dt``, and
+``/diagnostics`` is published every ``diagnostics_period_s`` of simulated time without the
+wall-clock figures (a lockstep bag is a deterministic artifact, :mod:`piezoarm_ros.ros.simtime`);
+those (steps/s, round trip) go to the console and to ``run_report``. The plant is the clock's
+source (it publishes ``/clock``), so it does not itself run on ``use_sim_time``.
 """
 from __future__ import annotations
 
@@ -45,18 +53,23 @@ from dataclasses import dataclass
 from typing import Any
 
 import numpy as np
+from builtin_interfaces.msg import Time
 from diagnostic_msgs.msg import DiagnosticArray, DiagnosticStatus
+from rclpy.qos import ReliabilityPolicy
 from rosgraph_msgs.msg import Clock
 from sensor_msgs.msg import JointState
 from std_msgs.msg import Float64MultiArray
+from visualization_msgs.msg import MarkerArray
 
 from ..core.arm import JOINT_NAMES
 from . import PLANT_RUNNING, announce_ready
 from .commands import CommandGate
 from ..protocol import (
-    APPLIED_TOPIC, CLOCK_TOPIC, DIAGNOSTICS_TOPIC, JOINT_TOPIC, MODES, STATE_LABEL,
+    APPLIED_TOPIC, CLOCK_TOPIC, DIAGNOSTICS_TOPIC, JOINT_TOPIC, MARKER_TOPIC, MODES, STATE_LABEL,
     STATE_TOPIC, TIP_LABEL, TIP_TOPIC, VOLTAGE_TOPIC,
 )
+from ..ros.markers import MarkerStream
+from ..ros.simtime import run_report
 from ..ros.diagnostics import FaultCounter, Histogram, diagnostic_status
 from ..ros.libc import set_timer_slack
 from ..ros.params import load_model, param
@@ -92,6 +105,11 @@ class PlantParams:
     diagnostics_period_s: float = param("wall period of /diagnostics (s)", 1.0, lo=0.01)
     busy_wait_s: float = param("realtime: wait the last this much before each tick actively (s): ticks "
                                "on time at the price of CPU; 0 = sleep only", 0.0002, lo=0.0, hi=0.01)
+    marker_rate_hz: float = param("rate of arm_markers in simulated time (Hz; 0 = none)", 30.0, lo=0.0)
+    marker_amplification: float = param("arm_markers: deflection drawn this many times larger (10: 1 cm "
+                                        "shows as 10 cm)", 10.0, lo=1e-6)
+    run_report: str = param("when set, write the run's wall-clock figures (steps/s, round trip) to this "
+                            "JSON file at the end", "")
 
 
 class Plant(PiezoNode):
@@ -132,6 +150,11 @@ class Plant(PiezoNode):
         self._pub_diag = self.create_publisher(DiagnosticArray, DIAGNOSTICS_TOPIC, DIAGNOSTICS_QOS)
         self._pub_applied = (self.create_publisher(Float64MultiArray, APPLIED_TOPIC, stream)
                              if p.mode == "realtime" else None)
+        self._markers = (MarkerStream(model.arm, self.dt, p.marker_rate_hz, p.marker_amplification, self.limit,
+                                      cfg.actuators.shoulder.torque_limit_nm) if p.marker_rate_hz > 0 else None)
+        self._pub_markers = self.create_publisher(MarkerArray, MARKER_TOPIC, stream) if self._markers else None
+        self._no_torques = np.zeros(2)
+        self._diag_every = max(1, int(round(p.diagnostics_period_s / self.dt)))
         self._sub_cmd = self.create_direct_subscription(
             Float64MultiArray, VOLTAGE_TOPIC, self._on_command,
             stream_qos(p.mode, depth=p.qos_depth, subscriber_newest=p.mode == "realtime"))
@@ -168,7 +191,8 @@ class Plant(PiezoNode):
         self.busy_wait_s = p.busy_wait_s if p.mode == "realtime" else 0.0
         self._ready_timer = self.create_timer(0.02, self._check_ready)
         self._watch_timer = self.create_timer(0.1, self._check_lockstep_timeout) if p.mode == "lockstep" else None
-        self.create_timer(p.diagnostics_period_s, self._publish_diagnostics)
+        if p.mode == "realtime":  # lockstep: every diagnostics_period_s of simulated time (_publish_step)
+            self.create_timer(p.diagnostics_period_s, self._publish_diagnostics)
         self.get_logger().info(
             f"plant: {cfg.source}, {model.n_states} states, {m} patches, dt {self.dt * 1e3:g} ms, mode {p.mode}, "
             + (f"{self.n_steps} steps ({p.duration_s:g} s)" if self.n_steps is not None else "no end")
@@ -181,10 +205,12 @@ class Plant(PiezoNode):
         ctrl = self._sub_cmd.get_publisher_count() >= 1
         if not self.params.wait_for_recorder:
             return ctrl and self._pub_state.get_subscription_count() >= 1
-        streams = [self._pub_tip, self._pub_joint, self._pub_clock, self._pub_diag]
-        if self._pub_applied is not None:
-            streams.append(self._pub_applied)
-        return (ctrl and self._pub_state.get_subscription_count() >= 2
+        streams = [self._pub_tip, self._pub_joint, self._pub_diag]
+        streams += [pub for pub in (self._pub_applied, self._pub_markers) if pub is not None]
+        # /clock: the recorder's reliable reader (a use_sim_time node's clock reader is best effort)
+        clock_readers = [i for i in self.get_subscriptions_info_by_topic(self._pub_clock.topic_name)
+                         if i.qos_profile.reliability == ReliabilityPolicy.RELIABLE]
+        return (ctrl and self._pub_state.get_subscription_count() >= 2 and bool(clock_readers)
                 and all(pub.get_subscription_count() >= 1 for pub in streams)
                 and self.count_subscribers(self._voltage_topic) >= 2)
 
@@ -246,7 +272,13 @@ class Plant(PiezoNode):
         ok = (self.publish_waiting(self._pub_tip, self._wire_tip.encode(k, self._tip + self._tip_off))
               and self.publish_waiting(self._pub_joint, self._wire_joint.encode(sec, nsec, jv[:3], jv[3:], effort)))
         if ok and (self.params.mode == "realtime" or k % self.params.clock_every == 0 or k == self.n_steps):
-            self.publish_waiting(self._pub_clock, self._wire_clock.encode(sec, nsec))
+            ok = self.publish_waiting(self._pub_clock, self._wire_clock.encode(sec, nsec))
+        if ok and self._markers is not None and self._markers.due(k):
+            # the voltages of the last step taken (u_{k-1}); motor torques when the plant has them
+            ok = self.publish_waiting(self._pub_markers, self._markers.wire.encode(
+                x, self._ubuf if k else self._zero, getattr(self, "applied_torques", self._no_torques), k * self.dt_ns))
+        if ok and self.params.mode == "lockstep" and k % self._diag_every == 0:
+            self._publish_diagnostics()
 
     def _advance(self, u: np.ndarray) -> None:
         """``X_{k+1} = Φ X_k + Γ0 u_k`` (the arithmetic of ``simulate_sampled``)."""
@@ -337,6 +369,8 @@ class Plant(PiezoNode):
         self.finished = True
         self.wall_s = time.perf_counter() - self._run_started
         self._publish_diagnostics()
+        if self.params.run_report:
+            run_report(self.params.run_report, self.wall_figures())
         self.finish(0, f"finished: {self.k} steps ({self.k * self.dt:g} s simulated) in {self.wall_s:.3f} s wall "
                        f"({self.k / max(self.wall_s, 1e-9):.0f} steps/s), "
                        f"{self.commands.accepted} commands accepted, {self.faults.total()} rejected, "
@@ -349,6 +383,14 @@ class Plant(PiezoNode):
                           f"{self.rtt_us.percentile(99):.0f} us" if self.params.mode == "realtime" else ""))
 
     # ------------------------------------------------------------------ diagnostics
+
+    def wall_figures(self) -> dict[str, object]:
+        """The run's wall-clock figures (not in a lockstep bag: they differ run to run)."""
+        wall = self.wall_s if self.finished else time.perf_counter() - self._run_started
+        return {"mode": self.params.mode, "steps": self.k, "sim_time_s": self.k * self.dt, "run_wall_s": wall,
+                "steps_per_s": self.k / wall if wall > 0 else math.nan,
+                "round_trip_p50_us": self.rtt_us.percentile(50), "round_trip_p99_us": self.rtt_us.percentile(99),
+                "round_trip_max_us": self.rtt_us.max_us, "round_trips": self.rtt_us.count}
 
     def diagnostics_values(self) -> dict[str, object]:
         """Everything ``/diagnostics`` reports, by key (times in µs)."""
@@ -372,6 +414,9 @@ class Plant(PiezoNode):
                 "period_p50_us": self.period_us.percentile(50), "period_p99_us": self.period_us.percentile(99),
                 "period_max_us": self.period_us.max_us,
             })
+        if self.params.mode == "lockstep":  # simulated time only: the wall figures go to run_report
+            values.update({f"published {topic}": n for topic, n in sorted(self.published_counts().items())})
+            return values
         if self.running:
             wall = self.wall_s if self.finished else time.perf_counter() - self._run_started
             values.update({"run_wall_s": wall, "steps_per_s": self.k / wall if wall > 0 else math.nan})
@@ -391,7 +436,11 @@ class Plant(PiezoNode):
         else:
             level, text = DiagnosticStatus.OK, "running"
         msg = DiagnosticArray()
-        msg.header.stamp = self.get_clock().now().to_msg()
+        if self.params.mode == "lockstep":
+            sec, nsec = stamp(self.k * self.dt_ns)
+            msg.header.stamp = Time(sec=sec, nanosec=nsec)
+        else:
+            msg.header.stamp = self.get_clock().now().to_msg()
         msg.status = [diagnostic_status(f"{self.get_fully_qualified_name()}: plant", level, text,
                                         self.diagnostics_values())]
         self.publish_waiting(self._pub_diag, msg, give_up_s=1.0)

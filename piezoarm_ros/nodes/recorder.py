@@ -16,6 +16,12 @@ On SIGINT or SIGTERM it drains (until nothing came for ``drain_s``, at most ``dr
 finishes the bag and prints the count of every topic. Data reach the OS every
 ``flush_period_s``, so a recorder killed with SIGKILL leaves a bag that
 ``piezoarm bag recover`` completes.
+
+``time_source: simulation`` (the launcher's lockstep runs): log and publish time are each
+message's simulated time derived from its own content, and messages are written in simulated
+time order with a fixed tie order (:mod:`piezoarm_ros.ros.simtime`), topics registered as their
+first message is written: two runs of one configuration give byte-identical files. The bag's
+``custom_data`` says which clock it used (``piezoarm.clock``).
 """
 from __future__ import annotations
 
@@ -25,6 +31,7 @@ from dataclasses import dataclass
 from functools import partial
 from typing import Any
 
+from rclpy.clock import Clock, ClockType
 
 from ..bag import BagWriter
 from ..errors import BagError, ConfigError
@@ -33,6 +40,7 @@ from ..ros.graph import message_class
 from ..ros.libc import release_free_memory
 from ..ros.params import param
 from ..ros.qos import compatible_qos, offered_to_bag_qos, weakest_offer
+from ..ros.simtime import ReorderBuffer, clock_custom_data
 from ..ros.spin import PiezoNode, run_node
 
 GLOBAL_TOPICS = (CLOCK_TOPIC, DIAGNOSTICS_TOPIC)
@@ -58,6 +66,13 @@ class RecorderParams:
     trim_period_s: float = param("return the heap's free pages to the OS every this much wall time (glibc "
                                  "malloc_trim; s; 0 = never): without it a long run's resident set grows by "
                                  "freed-but-kept pages", 5.0, lo=0.0)
+    time_source: str = param("wall: log time = received, publish time = sent (wall ns); simulation: both "
+                             "the message's simulated time from its content, written in time order "
+                             "(ros.simtime)", "wall", choices=("wall", "simulation"))
+    step_dt_s: float = param("simulation: the step of the step tags (the configuration's simulation.dt_s)",
+                             0.0, lo=0.0)
+    reorder_window_s: float = param("simulation: hold messages until one this much (simulated s) newer has "
+                                    "come, to write them in order", 1.0, lo=0.0)
 
 
 class Recorder(PiezoNode):
@@ -72,7 +87,14 @@ class Recorder(PiezoNode):
         if not p.output:
             raise ConfigError("parameter output: not set (pass -p output:=runs/NAME)")
         self._wanted = tuple(self.resolve_topic_name(t) for t in p.topics)
-        self._writer = BagWriter(p.output, flush_period_s=p.flush_period_s)
+        self._sim = p.time_source == "simulation"
+        if self._sim and not p.step_dt_s > 0:
+            raise ConfigError("parameter step_dt_s: must be > 0 with time_source simulation (the simulation.dt_s)")
+        self._reorder = ReorderBuffer(p.step_dt_s, int(p.reorder_window_s * 1e9)) if self._sim else None
+        self._pending: dict[str, tuple[str, Any]] = {}  # simulation: topics registered at their first message
+        self._types: dict[str, str] = {}
+        self._writer = BagWriter(p.output, flush_period_s=p.flush_period_s,
+                                 custom_data=clock_custom_data(self._sim, p.step_dt_s))
         self._subs: dict[str, Any] = {}
         self._skipped: set[str] = set()
         self.received = 0
@@ -81,7 +103,7 @@ class Recorder(PiezoNode):
         self._prefix = ns + "/"
         self._batch: list[tuple[int, str, bytes, int]] = []  # (received ns, topic, data, sent ns)
         self._trim_due = time.monotonic() + p.trim_period_s
-        self.create_timer(p.scan_period_s, self._scan)
+        self.create_timer(p.scan_period_s, self._scan, clock=Clock(clock_type=ClockType.STEADY_TIME))
         self._scan()
         what = ", ".join(self._wanted) if self._wanted else f"every topic under {self._prefix}, /clock, /diagnostics"
         self.get_logger().info(f"recording {what} into {p.output}")
@@ -106,7 +128,11 @@ class Recorder(PiezoNode):
             offered = weakest_offer([i.qos_profile for i in infos])
             try:
                 cls = message_class(msg_type)
-                self._writer.add_topic(topic, msg_type, offered_to_bag_qos(offered))
+                if self._sim:
+                    self._pending[topic] = (msg_type, offered_to_bag_qos(offered))
+                else:
+                    self._writer.add_topic(topic, msg_type, offered_to_bag_qos(offered))
+                self._types[topic] = msg_type
             except (BagError, ImportError, AttributeError, ValueError) as exc:
                 self._skip(topic, str(exc))
                 continue
@@ -123,9 +149,31 @@ class Recorder(PiezoNode):
         received = info.get("received_timestamp") or time.time_ns()
         self._batch.append((received, topic, data, info.get("source_timestamp") or received))
 
-    def _write_batch(self) -> None:
+    def _write_in_sim_time(self, final: bool) -> None:
+        """Simulation time: every message through the reorder buffer, out in time order."""
+        reorder = self._reorder
+        for _, topic, data, _ in self._batch:
+            reorder.add(topic, self._types[topic], data)
+        self.received += len(self._batch)
+        self._batch.clear()
+        for t, topic, data in reorder.release(everything=final):
+            if topic in self._pending:
+                msg_type, qos = self._pending.pop(topic)
+                self._writer.add_topic(topic, msg_type, qos)
+            self._writer.write(topic, data, t, t)
+        if final:
+            for topic in sorted(self._pending):
+                self._writer.add_topic(topic, *self._pending.pop(topic))
+            if reorder.late:
+                self.get_logger().warning(f"{reorder.late} messages came more than reorder_window_s after "
+                                          "newer ones: written out of time order")
+
+    def _write_batch(self, final: bool = False) -> None:
         """Write what the last takes collected, in receive-time order."""
         batch = self._batch
+        if self._reorder is not None:
+            self._write_in_sim_time(final)
+            return
         if not batch:
             return
         batch.sort(key=lambda entry: entry[0])
@@ -171,7 +219,7 @@ class Recorder(PiezoNode):
         self._closed = True
         super().close()
         self.inputs.dispatch()
-        self._write_batch()
+        self._write_batch(final=True)
         counts = self._writer.close()
         total = sum(counts.values())
         lines = [f"recorder: {total} messages in {self.params.output}"]

@@ -71,18 +71,24 @@ def compatible_qos(offers: list[QoSProfile], *, depth: int | None = None,
 
 
 def offered_to_bag_qos(qos: QoSProfile) -> QosProfile:
-    """The bag's :class:`~piezoarm_ros.bag.QosProfile` for a publisher's offered QoS.
+    """The bag's :class:`~piezoarm_ros.bag.QosProfile` for a publisher's offered QoS, as rosbag2 records it.
 
-    DDS discovery does not carry history and depth (rmw reports UNKNOWN, 0): those are stored
-    as ``keep_last`` 10, which is also what rosbag2's player uses; reliability and durability
-    are the offered ones.
+    rosbag2's recorder (``rosbag2_transport``, Jazzy) stores each publisher's QoS exactly as
+    discovery reports it (``TopicEndpointInfo::qos_profile()``): DDS discovery does not carry
+    history and depth, so rmw reports ``history: unknown``, ``depth: 0``, and that is what goes
+    into ``offered_qos_profiles`` (``rosbag2_storage``'s YAML encoding, policies by name in
+    metadata version 9). Its player (``Rosbag2QoS::adapt_offer_to_recorded_offers``) takes the
+    recorded profile when all publishers agree on the policies that affect compatibility and
+    replaces the history with its default (``default_history()``: keep last 10). Storing what
+    discovery reports (rather than a guess) makes ``ros2 bag play`` treat our bags as its own.
+    A profile with a known history (an in-process publisher) is stored as it is.
     """
     if qos.history == HistoryPolicy.KEEP_ALL:
         history, depth = "keep_all", 0
     elif qos.history == HistoryPolicy.KEEP_LAST and qos.depth > 0:
         history, depth = "keep_last", int(qos.depth)
     else:
-        history, depth = "keep_last", DEFAULT_DEPTH
+        history, depth = "unknown", 0
     reliability = "best_effort" if qos.reliability == ReliabilityPolicy.BEST_EFFORT else "reliable"
     durability = "transient_local" if qos.durability == DurabilityPolicy.TRANSIENT_LOCAL else "volatile"
     return QosProfile(history=history, depth=depth, reliability=reliability, durability=durability)
