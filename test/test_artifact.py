@@ -1,0 +1,134 @@
+"""A lockstep bag is an exact artifact in simulated time, and it draws the arm (issue 12, parts 1-2).
+
+Two lockstep runs into the same output name must give the same files (sha256); every message's
+log and publish time is its simulated time, read back here with independent readers (mcap +
+mcap_ros2, rosbags); the recorded ``arm_markers`` at amplification 1 draw the tip where
+``tip_state`` says it is.
+"""
+from __future__ import annotations
+
+import hashlib
+import json
+from pathlib import Path
+from typing import Any
+
+import numpy as np
+import pytest
+import yaml
+from conftest import TESTBED
+
+from piezoarm_ros.launch.sim import SimResult, run_sim
+
+NS = "/piezoarm"
+DURATION = 0.5
+STEPS = 500
+DT_NS = 1_000_000
+
+
+@pytest.fixture(scope="module")
+def twins(tmp_path_factory: pytest.TempPathFactory) -> list[SimResult]:
+    """Two lockstep runs of one configuration into the same bag name (in two directories), at
+    the same time on two domains, markers drawn at amplification 1."""
+    from concurrent.futures import ThreadPoolExecutor
+
+    base = tmp_path_factory.mktemp("artifact")
+    params = {"plant": {"marker_amplification": 1.0}}
+    with ThreadPoolExecutor(2) as pool:
+        futures = [pool.submit(run_sim, TESTBED, base / side / "run", duration_s=DURATION, params=params, log=None,
+                               timeout_s=150) for side in ("a", "b")]
+        return [f.result() for f in futures]
+
+
+def sha256(path: Path) -> str:
+    return hashlib.sha256(path.read_bytes()).hexdigest()
+
+
+def test_two_lockstep_runs_give_byte_identical_files(twins: list[SimResult]) -> None:
+    a, b = (r.out for r in twins)
+    assert sha256(a / "run_0.mcap") == sha256(b / "run_0.mcap")
+    assert sha256(a / "metadata.yaml") == sha256(b / "metadata.yaml")
+    # the wall-clock figures are beside the bag, not in it
+    figures = json.loads((a / "run.json").read_text())
+    assert figures["steps"] == STEPS and figures["steps_per_s"] > 0
+
+
+def _mcap(bag: Path) -> list[tuple[str, int, int, Any]]:
+    from mcap.reader import make_reader
+    from mcap_ros2.decoder import DecoderFactory
+
+    with open(bag / "run_0.mcap", "rb") as fh:
+        reader = make_reader(fh, validate_crcs=True, decoder_factories=[DecoderFactory()])
+        return [(ch.topic, m.log_time, m.publish_time, dec)
+                for _s, ch, m, dec in reader.iter_decoded_messages(log_time_order=False)]
+
+
+def _stamp(t: Any) -> int:
+    return t.sec * 1_000_000_000 + t.nanosec
+
+
+def test_every_time_in_the_bag_is_simulated_time(twins: list[SimResult]) -> None:
+    bag = twins[0].out
+    messages = _mcap(bag)
+    times = [log for _t, log, _p, _d in messages]
+    assert times == sorted(times)  # written in time order, as stored
+    assert times[0] == 0 and times[-1] == STEPS * DT_NS
+    tie = {"/clock": 0, f"{NS}/state": 1, f"{NS}/tip_state": 2, f"{NS}/joint_states": 3, f"{NS}/arm_markers": 4,
+           f"{NS}/piezo_voltages": 5, "/diagnostics": 9}
+    keys = [(log, tie[topic]) for topic, log, _p, _d in messages]
+    assert keys == sorted(keys)  # within a step: clock, state, tip, joints, markers, commands, diagnostics
+    for topic, log, pub, msg in messages:
+        assert pub == log, topic
+        if topic == "/clock":
+            content = _stamp(msg.clock)
+        elif topic in (f"{NS}/joint_states", "/diagnostics"):
+            content = _stamp(msg.header.stamp)
+        elif topic == f"{NS}/arm_markers":
+            content = _stamp(msg.markers[0].header.stamp)
+            assert all(_stamp(m.header.stamp) == content and m.header.frame_id == "world" for m in msg.markers)
+        else:
+            content = int(msg.layout.dim[1].label.removeprefix("step=")) * DT_NS
+        assert log == content, topic
+    diags = [msg for topic, _l, _p, msg in messages if topic == "/diagnostics"]
+    keys_seen = {kv.key for d in diags for s in d.status for kv in s.values}
+    assert "steps_per_s" not in keys_seen and "round_trip_p50_us" not in keys_seen
+    assert {s.name.rsplit(": ", 1)[1] for d in diags for s in d.status} == {"plant", "controller"}
+
+
+def test_metadata_says_the_clock_and_keeps_discovered_qos(twins: list[SimResult]) -> None:
+    meta = yaml.safe_load((twins[0].out / "metadata.yaml").read_text())["rosbag2_bagfile_information"]
+    assert meta["custom_data"]["piezoarm.clock"] == "simulation"
+    assert meta["starting_time"]["nanoseconds_since_epoch"] == 0
+    assert meta["duration"]["nanoseconds"] == STEPS * DT_NS
+    for entry in meta["topics_with_message_count"]:
+        (qos,) = entry["topic_metadata"]["offered_qos_profiles"]
+        # another process's publisher as DDS discovery reports it (rosbag2 stores it so)
+        assert (qos["history"], qos["depth"]) == ("unknown", 0), entry["topic_metadata"]["name"]
+
+
+def test_markers_draw_the_tip_where_tip_state_is(twins: list[SimResult]) -> None:
+    from rosbags.rosbag2 import Reader
+    from rosbags.typesys import Stores, get_typestore
+
+    bag = twins[0].out
+    store = get_typestore(Stores.ROS2_JAZZY)
+    tips: dict[int, np.ndarray] = {}
+    drawn: dict[int, np.ndarray] = {}
+    texts = set()
+    with Reader(bag) as reader:
+        for conn, t, raw in reader.messages():
+            if conn.topic == f"{NS}/tip_state":
+                tips[t] = np.array(store.deserialize_cdr(raw, conn.msgtype).data[:2])
+            elif conn.topic == f"{NS}/arm_markers":
+                msg = store.deserialize_cdr(raw, conn.msgtype)
+                forearm = next(m for m in msg.markers if m.id == 1)
+                drawn[t] = np.array([forearm.points[-1].x, forearm.points[-1].y])
+                texts |= {m.text for m in msg.markers if m.text}
+    assert sorted(drawn) == [k * DT_NS for k in range(0, STEPS + 1, 33)]
+    assert texts == {"deflection x1: 1 cm shows as 1 cm"}
+    by_mcap = {log: msg for topic, log, _p, msg in _mcap(bag) if topic == f"{NS}/arm_markers"}
+    for t, point in drawn.items():
+        assert np.allclose(point, tips[t], rtol=0, atol=1e-9), t
+        payload = by_mcap[t].markers[-2].pose.position  # the payload sphere, at node 11
+        assert abs(payload.x - tips[t][0]) <= 1e-9 and abs(payload.y - tips[t][1]) <= 1e-9
+    # the tip moves: the check above is not of a resting arm
+    assert np.ptp(np.array([tips[t] for t in drawn]), axis=0).max() > 1e-4
