@@ -31,6 +31,7 @@ DIAGNOSTICS_TOPIC = "/diagnostics"
 
 ARRAY_TYPE = "std_msgs/msg/Float64MultiArray"
 CLOCK_TYPE = "rosgraph_msgs/msg/Clock"
+DIAGNOSTICS_TYPE = "diagnostic_msgs/msg/DiagnosticArray"
 STATE_LABEL = "X=[q,qdot]"
 TIP_LABEL = "x,y,theta,vx,vy,omega"
 STEP_PREFIX = "step="

@@ -9,6 +9,7 @@ from typing import Any
 import yaml
 
 from ..errors import ConfigError
+from ..launch.network import RANGES, Network
 from ..launch.sim import run_sim
 
 
@@ -27,6 +28,14 @@ def register(sub: argparse._SubParsersAction) -> None:
     p.add_argument("--param", action="append", default=[], metavar="NODE.NAME=VALUE",
                    help="extra node parameter, e.g. plant.clock_every=10 (repeatable)")
     p.add_argument("--quiet", action="store_true", help="do not forward the nodes' output")
+    p.add_argument("--interface", metavar="ADDR|NAME",
+                   help="let DDS use this IPv4 address (or interface) of this host instead of loopback only")
+    p.add_argument("--peers", nargs="+", default=[], metavar="ADDR",
+                   help="with --interface: the other hosts' addresses (initial peers of discovery)")
+    p.add_argument("--discovery-range", choices=RANGES,
+                   help="ROS_AUTOMATIC_DISCOVERY_RANGE (default SYSTEM_DEFAULT: the launcher's transports)")
+    p.add_argument("--remote-controller", action="store_true",
+                   help="do not start the controller: it runs on a peer (python -m piezoarm_ros.launch.network)")
     p.set_defaults(func=cmd_sim)
 
 def _parse_params(items: list[str]) -> dict[str, dict[str, Any]]:
@@ -45,6 +54,8 @@ def cmd_sim(args: argparse.Namespace) -> int:
         args.config, args.out, duration_s=args.duration, mode=args.mode, control=args.control == "on",
         domain_id=args.domain_id, baseline=args.baseline, params=_parse_params(args.param),
         log=None if args.quiet else sys.stderr,
+        network=Network(args.interface, tuple(args.peers), args.discovery_range),
+        remote_controller=args.remote_controller,
     )
     counts = ", ".join(f"{t} {n}" for t, n in sorted(result.counts.items()))
     print(f"bag: {result.out} (domain {result.domain_id}, {result.wall_s:.1f} s wall): {counts}")

@@ -1,5 +1,6 @@
 """The DDS environment of a run: its domain, discovery on this machine only, and a Fast DDS
-profile with a short participant lease.
+profile with a short participant lease and transports bound to loopback only (or to the one
+interface a network run names: :mod:`piezoarm_ros.launch.network`).
 
 A killed process is noticed by its DDS peers when its participant's lease expires: 20 s with
 Fast DDS's defaults, during which a lockstep plant publishing to a killed recorder's KEEP_ALL
@@ -9,10 +10,12 @@ every :data:`LEASE_ANNOUNCEMENT_S` (the defaults' ratio), through a Fast DDS XML
 """
 from __future__ import annotations
 
+import hashlib
 import os
 from pathlib import Path
 
 from .lease import LOCK_DIR
+from .network import LOOPBACK, Network, peers_xml, transport_xml
 
 PARTICIPANT_LEASE_S = 3.0
 """DDS participant lease of the launcher's runs (s): a killed node is noticed within this."""
@@ -27,47 +30,63 @@ def _duration_xml(seconds: float) -> str:
     return f"<sec>{sec}</sec><nanosec>{nanosec}</nanosec>"
 
 
-FASTDDS_PROFILE = f"""<?xml version="1.0" encoding="UTF-8" ?>
-<!-- written by piezoarm_ros.launch.dds: the participant lease of piezoarm sim's runs -->
+def profile_xml(network: Network = LOOPBACK) -> str:
+    """The Fast DDS XML profile of a run: the short participant lease and the transports of
+    ``network`` (:mod:`piezoarm_ros.launch.network`: loopback only unless told otherwise)."""
+    descriptors, transports = transport_xml(network)
+    return f"""<?xml version="1.0" encoding="UTF-8" ?>
+<!-- written by piezoarm_ros.launch.dds: the participant lease and transports of piezoarm sim's runs -->
 <profiles xmlns="http://www.eprosima.com/XMLSchemas/fastRTPS_Profiles">
-  <participant profile_name="piezoarm_participant" is_default_profile="true">
+{descriptors}  <participant profile_name="piezoarm_participant" is_default_profile="true">
     <rtps>
-      <builtin>
+{transports}      <builtin>
         <discovery_config>
           <leaseDuration>{_duration_xml(PARTICIPANT_LEASE_S)}</leaseDuration>
           <leaseAnnouncement>{_duration_xml(LEASE_ANNOUNCEMENT_S)}</leaseAnnouncement>
         </discovery_config>
-      </builtin>
+{peers_xml(network)}      </builtin>
     </rtps>
   </participant>
 </profiles>
 """
 
 
-def fastdds_profile() -> Path:
-    """The Fast DDS XML profile of the launcher's runs (:data:`FASTDDS_PROFILE`), written once
-    under :data:`LOCK_DIR` (replaced atomically when its content differs)."""
-    path = LOCK_DIR / "fastdds_profile.xml"
+FASTDDS_PROFILE = profile_xml()
+"""The default profile: loopback only."""
+
+
+def fastdds_profile(network: Network = LOOPBACK) -> Path:
+    """The Fast DDS XML profile of the launcher's runs (:func:`profile_xml`), written under
+    :data:`LOCK_DIR`, one file per content (named by its hash, so that launchers of other
+    versions sharing the directory never replace it under a run)."""
+    text = profile_xml(network)
+    name = f"fastdds_profile_{hashlib.sha256(text.encode()).hexdigest()[:12]}.xml"  # one name per content
+    path = LOCK_DIR / name
     try:
-        if path.read_text() == FASTDDS_PROFILE:
+        if path.read_text() == text:
             return path
     except OSError:
         pass
     LOCK_DIR.mkdir(parents=True, exist_ok=True)
     tmp = path.with_name(f"{path.name}.{os.getpid()}.tmp")
-    tmp.write_text(FASTDDS_PROFILE)
+    tmp.write_text(text)
     os.replace(tmp, path)
     return path
 
 
-def ros_env(domain_id: int, base: dict[str, str] | None = None) -> dict[str, str]:
-    """The environment of a run's processes: its domain, discovery on localhost only, the
-    short participant lease (:func:`fastdds_profile`) unless a profile is named already."""
+def ros_env(domain_id: int, base: dict[str, str] | None = None, network: Network = LOOPBACK) -> dict[str, str]:
+    """The environment of a run's processes: its domain, its discovery range (localhost only
+    by default), the short participant lease and the transports (:func:`fastdds_profile`)
+    unless a profile is named already (a network run always gets its own)."""
     env = dict(os.environ if base is None else base)
-    env.update({"ROS_DOMAIN_ID": str(domain_id), "ROS_AUTOMATIC_DISCOVERY_RANGE": "LOCALHOST",
-                "PYTHONUNBUFFERED": "1"})
+    own_profile = network != LOOPBACK or not any(env.get(name) for name in PROFILE_ENV)
+    # a profile of the environment's own: discovery on localhost only, transports as rmw makes them
+    env.update({"ROS_DOMAIN_ID": str(domain_id), "PYTHONUNBUFFERED": "1",
+                "ROS_AUTOMATIC_DISCOVERY_RANGE": network.range if own_profile else "LOCALHOST"})
     env.pop("ROS_STATIC_PEERS", None)
     env.pop("ROS_LOCALHOST_ONLY", None)
-    if not any(env.get(name) for name in PROFILE_ENV):
-        env[PROFILE_ENV[0]] = str(fastdds_profile())
+    if own_profile:
+        for name in PROFILE_ENV:
+            env.pop(name, None)
+        env[PROFILE_ENV[0]] = str(fastdds_profile(network))
     return env

@@ -48,6 +48,7 @@ import tempfile
 import time
 from dataclasses import dataclass, field
 from pathlib import Path
+from collections.abc import Mapping
 from typing import IO, Any
 
 from ..analysis.runs import run_summary
@@ -59,6 +60,7 @@ from ..core.simulate import Summary, summary_table
 from ..errors import BagError, ConfigError, NodeFailure
 from ..ros.stop import StopRequest, stop_signals
 from .dds import ros_env
+from .network import LOOPBACK, Network, Placement
 from .lease import DomainLease
 from .process import NodeProcess, node_command, nodes_params_file
 
@@ -92,6 +94,8 @@ def run_sim(
     mode: str = "lockstep", control: bool = True, domain_id: int | None = None,
     baseline: str | os.PathLike[str] | None = None, params: dict[str, dict[str, Any]] | None = None,
     log: IO[str] | None = sys.stderr, timeout_s: float | None = None,
+    network: Network = LOOPBACK, remote_controller: bool = False,
+    placement: Mapping[str, Placement] | None = None,
 ) -> SimResult:
     """Run plant, controller and recorder as three processes and record the run into ``out``.
 
@@ -120,6 +124,13 @@ def run_sim(
         Where the nodes' output goes (prefixed with their names); None drops it.
     timeout_s
         Wall-time limit of the run (None: none; the plant's own timeouts still apply).
+    network
+        Where DDS may go (:mod:`piezoarm_ros.launch.network`): loopback only by default.
+    remote_controller
+        Do not start the controller: it runs on another host (same domain, ``network`` naming
+        this host's interface and the other host as a peer); the plant waits for it.
+    placement
+        Per node, a command prefix and a network of its own (e.g. ``ip netns exec NS``).
 
     Raises
     ------
@@ -162,21 +173,24 @@ def run_sim(
     # SIGINT and SIGTERM to the launcher raise KeyboardInterrupt: it owns its children and must stop them
     with DomainLease(domain_id) as lease, stop_signals(StopRequest(interrupt=True)), \
             tempfile.TemporaryDirectory(prefix="piezoarm-run-") as run_dir:
-        env = ros_env(lease.domain_id)
         node_params["plant"].setdefault("run_report", str(Path(run_dir) / "plant.json"))
         procs: dict[str, NodeProcess] = {}
         try:
             for node in NODES:
-                procs[node] = NodeProcess(node, node_command(node, node_params[node], params_file=params_file), env, log,
-                                          NICENESS.get(node, 0),
+                if node == "controller" and remote_controller:
+                    continue
+                where = (placement or {}).get(node, Placement(network=network))
+                env = ros_env(lease.domain_id, network=where.network)
+                command = [*where.prefix, *node_command(node, node_params[node], params_file=params_file)]
+                procs[node] = NodeProcess(node, command, env, log, NICENESS.get(node, 0),
                                           Path(run_dir) / "plant.ready" if node == "plant" else None)
             failure = _wait_for_plant(procs, timeout_s, log)
-            early = {node: procs[node].returncode for node in ("controller", "recorder")}
+            early = {node: procs[node].returncode for node in ("controller", "recorder") if node in procs}
             codes = _stop_in_order(procs)
         except BaseException:  # Ctrl-C (KeyboardInterrupt) or a launcher error: stop everything, in order
             _stop_in_order(procs)
             raise
-        for node in ("controller", "recorder"):
+        for node in early:
             if failure is None and early[node] is not None:
                 failure = procs[node].failure("ended before the plant finished: ", early[node])
             elif failure is None and codes[node] != 0:
@@ -234,7 +248,7 @@ def _wait_for_plant(procs: dict[str, NodeProcess], timeout_s: float | None,
         code = procs["recorder"].returncode
         if code is not None:
             return procs["recorder"].failure("ended before the plant finished: ", code)
-        code = procs["controller"].returncode
+        code = procs["controller"].returncode if "controller" in procs else None
         if code is not None and lost is None:
             if not procs["plant"].ready():
                 return procs["controller"].failure("ended before the plant finished: ", code)

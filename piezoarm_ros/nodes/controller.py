@@ -33,12 +33,13 @@ from rclpy.parameter import Parameter
 from std_msgs.msg import Float64MultiArray
 
 from ..core.lqr import damping_ratios, design_lqr
-from ..protocol import DIAGNOSTICS_TOPIC, MODES, STATE_LABEL, STATE_TOPIC, VOLTAGE_TOPIC
+from ..protocol import DIAGNOSTICS_TOPIC, DIAGNOSTICS_TYPE, MODES, STATE_LABEL, STATE_TOPIC, VOLTAGE_TOPIC
 from ..ros.diagnostics import FaultCounter, diagnostic_status
 from ..ros.params import load_model, param
 from ..ros.qos import DIAGNOSTICS_QOS, stream_qos
 from ..ros.spin import PiezoNode, run_node
-from ..ros.wire import ArrayWire, aligned, aligned_empty, as_doubles, decode_checked, float_array, set_step, stamp
+from ..ros.wire import (ArrayWire, aligned, aligned_empty, as_doubles, decode_checked, float_array, set_step, stamp,
+                        zero_padded)
 
 
 @dataclass(frozen=True)
@@ -142,7 +143,7 @@ class Controller(PiezoNode):
             {"states_answered": self.answered, "states_rejected": self.faults.total(),
              "control_enabled": self.control_enabled, "voltage_limit_v": self._lim,
              **{f"published {topic}": n for topic, n in sorted(self.published_counts().items())}})]
-        self.publish_waiting(self._pub_diag, msg, give_up_s=1.0)
+        self.publish_waiting(self._pub_diag, zero_padded(DIAGNOSTICS_TYPE, msg), give_up_s=1.0)
 
 
 def main(args: list[str] | None = None) -> int:

@@ -65,7 +65,7 @@ from ..core.arm import JOINT_NAMES
 from . import PLANT_RUNNING, announce_ready
 from .commands import CommandGate
 from ..protocol import (
-    APPLIED_TOPIC, CLOCK_TOPIC, DIAGNOSTICS_TOPIC, JOINT_TOPIC, MARKER_TOPIC, MODES, STATE_LABEL,
+    APPLIED_TOPIC, CLOCK_TOPIC, DIAGNOSTICS_TOPIC, DIAGNOSTICS_TYPE, JOINT_TOPIC, MARKER_TOPIC, MODES, STATE_LABEL,
     STATE_TOPIC, TIP_LABEL, TIP_TOPIC, VOLTAGE_TOPIC,
 )
 from ..ros.markers import MarkerStream
@@ -75,7 +75,8 @@ from ..ros.libc import set_timer_slack
 from ..ros.params import load_model, param
 from ..ros.qos import DIAGNOSTICS_QOS, stream_qos
 from ..ros.spin import PiezoNode, run_node
-from ..ros.wire import ArrayWire, ClockWire, JointStateWire, aligned, aligned_empty, decode_checked, stamp
+from ..ros.wire import (ArrayWire, ClockWire, JointStateWire, aligned, aligned_empty, decode_checked, stamp,
+                        zero_padded)
 
 DEFAULT_TIMEOUT_S = {"lockstep": 5.0, "realtime": 0.05}
 ON_TIME_US = 500.0
@@ -443,7 +444,7 @@ class Plant(PiezoNode):
             msg.header.stamp = self.get_clock().now().to_msg()
         msg.status = [diagnostic_status(f"{self.get_fully_qualified_name()}: plant", level, text,
                                         self.diagnostics_values())]
-        self.publish_waiting(self._pub_diag, msg, give_up_s=1.0)
+        self.publish_waiting(self._pub_diag, zero_padded(DIAGNOSTICS_TYPE, msg), give_up_s=1.0)
 
 
 def main(args: list[str] | None = None) -> int:

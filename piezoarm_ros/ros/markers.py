@@ -26,9 +26,9 @@ from rclpy.serialization import deserialize_message, serialize_message
 from std_msgs.msg import ColorRGBA
 from visualization_msgs.msg import Marker, MarkerArray
 
-from ..bag.schemas import message_schema
 from ..core.arm import Arm
 from ..core.geometry import JOINT_NODES, LINKS, centerlines, node_position, patch_lines
+from .wire import zero_padded
 
 MARKER_TYPE = "visualization_msgs/msg/MarkerArray"
 FRAME = "world"
@@ -187,7 +187,7 @@ class MarkerWire:
         n_m = len(msg.markers)
         for i, m in enumerate(msg.markers):
             m.header.stamp = Time(sec=1_900_000_000 + i, nanosec=900_000_000 + i)
-        raw = _zero_padded(msg)
+        raw = zero_padded(MARKER_TYPE, msg)
         self._buf = bytearray(raw)
         self._bytes = np.frombuffer(self._buf, dtype=np.uint8)
         self._pt_src, self._pt_idx = _locate(raw, sent.astype("<f8"), 8)
@@ -217,16 +217,6 @@ class MarkerWire:
             if deserialize_message(data, MarkerArray) != deserialize_message(expected, MarkerArray):
                 raise RuntimeError("MarkerWire: the in-place bytes differ from rclpy's serialization")
         return data
-
-
-def _zero_padded(msg: MarkerArray) -> bytes:
-    """CDR bytes of ``msg`` with zeroed alignment padding (rclpy's serializer leaves whatever was
-    in its buffer there, which would make two identical runs differ): mcap_ros2's encoder on the
-    bag's own schema text (:func:`~piezoarm_ros.bag.schemas.message_schema`)."""
-    from mcap_ros2._dynamic import serialize_dynamic
-
-    schema = message_schema(MARKER_TYPE)
-    return bytes(serialize_dynamic(MARKER_TYPE, schema.definition)[MARKER_TYPE](msg))
 
 
 def _locate(raw: bytes, values: np.ndarray, width: int) -> tuple[np.ndarray, np.ndarray]:

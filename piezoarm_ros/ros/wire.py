@@ -10,6 +10,7 @@ same bytes on every run.
 from __future__ import annotations
 
 import array
+import functools
 import struct
 from typing import Any
 
@@ -261,3 +262,32 @@ def decode_checked(wire: ArrayWire, data: bytes, faults: Any, what: str) -> tupl
         faults.report(f"rejected_{fault}", f"{what} rejected: {detail}")
         return None
     return tag, values
+
+
+@functools.lru_cache(maxsize=None)
+def _encoder(msg_type: str) -> Any:
+    from mcap_ros2._dynamic import serialize_dynamic
+
+    from ..bag.schemas import message_schema
+
+    return serialize_dynamic(msg_type, message_schema(msg_type).definition)[msg_type]
+
+
+def zero_padded(msg_type: str, msg: Any) -> bytes:
+    """CDR bytes of an rclpy message ``msg`` of ``msg_type`` (``pkg/msg/Type``) with zeroed
+    alignment padding: rclpy's serializer leaves whatever was in its buffer there, so the same
+    message published twice may differ in those bytes (and a lockstep bag would not be the same
+    file twice). mcap_ros2's encoder on the bag's own schema text writes zeros; publish the
+    bytes (rclpy publishes ``bytes`` as they are)."""
+    return bytes(_encoder(msg_type)(_plain(msg)))
+
+
+def _plain(value: Any) -> Any:
+    """An rclpy message as dicts and lists (``byte`` fields, ``bytes`` in rclpy, as integers)."""
+    if hasattr(value, "get_fields_and_field_types"):
+        return {name: _plain(getattr(value, name)) for name in value.get_fields_and_field_types()}
+    if isinstance(value, bytes):
+        return value[0] if len(value) == 1 else list(value)
+    if isinstance(value, (list, tuple)):
+        return [_plain(v) for v in value]
+    return value
