@@ -22,6 +22,7 @@ from __future__ import annotations
 
 import argparse
 import importlib.metadata
+import json
 import os
 import platform
 import re
@@ -211,8 +212,9 @@ def lockstep_rate(steps: int, work: Path, tag: str, params: dict[str, dict[str, 
     """Steps/s of a recorded lockstep run of ``steps`` steps; and the bag counts."""
     out = work / f"lockstep_{tag}_{time.monotonic_ns()}"
     result = run_sim(CONFIG, out, duration_s=steps * 1e-3, mode="lockstep", log=None, params=params, timeout_s=600)
-    diag = last_status(out, "plant")
-    return float(diag["steps_per_s"]), result.counts
+    # a lockstep bag holds simulated time only: the wall-clock figures are in run.json beside it
+    figures = json.loads((out / "run.json").read_text())
+    return float(figures["steps_per_s"]), result.counts
 
 
 def lockstep_rate_unrecorded(steps: int) -> float:

@@ -132,3 +132,21 @@ def test_markers_draw_the_tip_where_tip_state_is(twins: list[SimResult]) -> None
         assert abs(payload.x - tips[t][0]) <= 1e-9 and abs(payload.y - tips[t][1]) <= 1e-9
     # the tip moves: the check above is not of a resting arm
     assert np.ptp(np.array([tips[t] for t in drawn]), axis=0).max() > 1e-4
+
+
+def test_plot_animate_writes_one_frame_per_thirtieth_of_simulated_time(twins: list[SimResult], tmp_path: Path) -> None:
+    from PIL import Image
+    from matplotlib import animation
+
+    from piezoarm_ros.analysis.animation import animate_run
+    from piezoarm_ros.core.config import load_config
+    from piezoarm_ros.errors import ConfigError
+
+    cfg = load_config(TESTBED)
+    out = tmp_path / "arm.gif"
+    assert animate_run(twins[0].out, cfg, out) == len(range(0, STEPS + 1, 33))
+    with Image.open(out) as im:
+        assert im.n_frames == len(range(0, STEPS + 1, 33))
+    if not animation.writers.is_available("ffmpeg"):
+        with pytest.raises(ConfigError, match="no ffmpeg writer"):
+            animate_run(twins[0].out, cfg, tmp_path / "arm.mp4")

@@ -47,11 +47,29 @@ def cmd_report(args: argparse.Namespace) -> int:
 def cmd_plot(args: argparse.Namespace) -> int:
     from ..analysis.plots import plot_response
 
+    if args.animate:
+        return _animate(args)
+    if not args.output:
+        raise ConfigError("piezoarm plot: give -o FILE.png (the figure) or --animate FILE.gif|FILE.mp4")
+
     bags, _ = _with_baseline(args.bags, args.baseline)
     runs = load_runs(bags, args.config, args.namespace)
     window = parse_window(args.window) if args.window else None
     plot_response(runs, args.output, window=window, title=args.title)
     print(f"figure written to {args.output} ({', '.join(r.legend for r in runs)})")
+    return 0
+
+
+def _animate(args: argparse.Namespace) -> int:
+    from ..analysis.animation import animate_run
+    from ..core.config import load_config
+
+    if len(args.bags) != 1:
+        raise ConfigError("--animate: give one bag")
+    cfg = load_config(find_config(args.config))
+    n = animate_run(args.bags[0], cfg, args.animate, amplification=args.amplification, fps=args.fps,
+                    namespace=args.namespace)
+    print(f"animation written to {args.animate} ({n} frames at {args.fps:g} fps, deflection x{args.amplification:g})")
     return 0
 
 
@@ -67,7 +85,11 @@ def register(sub: argparse._SubParsersAction) -> None:
     """Add ``piezoarm plot`` and ``piezoarm report``."""
     p = sub.add_parser("plot", help="the paper's Figures 4 and 5 (tip X and Y response, voltages) from bags")
     _common(p)
-    p.add_argument("-o", "--output", required=True, metavar="FILE.png", help="figure file to write")
+    p.add_argument("-o", "--output", metavar="FILE.png", help="figure file to write")
+    p.add_argument("--animate", metavar="OUT.gif|OUT.mp4",
+                   help="instead: the amplified deformed arm over time (one bag; matplotlib's pillow or ffmpeg writer)")
+    p.add_argument("--amplification", type=float, default=10.0, help="--animate: deflection scale (default 10)")
+    p.add_argument("--fps", type=float, default=30.0, help="--animate: frames per simulated second (default 30)")
     p.add_argument("--window", metavar="T0:T1", help="time range to draw (s; default: all)")
     p.add_argument("--title", help="figure title")
     p.set_defaults(func=cmd_plot)
