@@ -1,0 +1,77 @@
+"""``arm_markers`` built in place equal rclpy's message; the drawn arm is the core's geometry;
+the Foxglove layout names topics the bags have (issue 12, part 2)."""
+from __future__ import annotations
+
+import json
+
+import numpy as np
+import pytest
+from conftest import REPO, TESTBED
+
+from piezoarm_ros.core.config import load_config
+from piezoarm_ros.core.geometry import centerlines, patch_lines
+from piezoarm_ros.core.model import build_model
+from piezoarm_ros.core.simulate import simulate_sampled
+from piezoarm_ros.ros.markers import ArmDrawing, MarkerWire, diverging, marker_array
+
+
+@pytest.fixture(scope="module")
+def model():
+    return build_model(load_config(TESTBED))
+
+
+def test_in_place_bytes_decode_to_the_rclpy_message_with_zero_padding(model) -> None:
+    from rclpy.serialization import deserialize_message, serialize_message
+    from visualization_msgs.msg import MarkerArray
+
+    drawing = ArmDrawing(model.arm)
+    wire = MarkerWire(drawing, 10.0, 200.0, 500.0)
+    run = simulate_sampled(model, None, duration=0.1)
+    rng = np.random.default_rng(3)
+    for k in (0, 40, 100):
+        v, tau = rng.uniform(-300, 300, drawing.n_patches), rng.uniform(-600, 600, 2)
+        data = wire.encode(run.X[k], v, tau, k * 1_000_000)
+        expected = serialize_message(marker_array(drawing, run.X[k], v, tau, k * 1_000_000, 10.0, 200.0, 500.0))
+        assert deserialize_message(data, MarkerArray) == deserialize_message(expected, MarkerArray)
+        assert len(data) == len(expected)
+    # the same call twice gives the same bytes (nothing left over from earlier frames)
+    assert wire.encode(run.X[7], v, tau, 7) == MarkerWire(drawing, 10.0, 200.0, 500.0).encode(run.X[7], v, tau, 7)
+
+
+def test_drawing_is_the_core_geometry_amplified(model) -> None:
+    drawing = ArmDrawing(model.arm)
+    x = simulate_sampled(model, None, duration=0.05).X[-1]
+    pts = drawing.points(x, 10.0)
+    lines = centerlines(model.arm, x, 10.0)
+    assert np.allclose(pts[drawing.groups["upper_arm"]], lines["upper_arm"], rtol=0, atol=1e-12)
+    assert np.allclose(pts[drawing.groups["forearm"]], lines["forearm"], rtol=0, atol=1e-12)
+    for i, line in enumerate(patch_lines(model.arm, x, 10.0)):
+        assert np.allclose(pts[drawing.groups[f"patch{i}"]], line, rtol=0, atol=1e-12)
+
+
+def test_diverging_colours() -> None:
+    assert diverging(0.0, 100.0) == (1.0, 1.0, 1.0, 1.0)
+    assert diverging(100.0, 100.0) == (1.0, 0.0, 0.0, 1.0) == diverging(1e9, 100.0)
+    assert diverging(-100.0, 100.0) == (0.0, 0.0, 1.0, 1.0)
+
+
+def test_foxglove_layout_shows_the_markers_and_plots_recorded_topics() -> None:
+    layout = json.loads((REPO / "docs" / "foxglove_layout.json").read_text())
+    panels = layout["configById"]
+    (three_d,) = [c for k, c in panels.items() if k.startswith("3D!")]
+    assert three_d["followTf"] == "world" and three_d["topics"]["/piezoarm/arm_markers"]["visible"]
+    paths = {p["value"] for k, c in panels.items() if k.startswith("Plot!") for p in c["paths"]}
+    assert {"/piezoarm/tip_state.data[0]", "/piezoarm/tip_state.data[1]"} <= paths
+    assert {f"/piezoarm/piezo_voltages.data[{i}]" for i in range(5)} <= paths
+    assert {"/piezoarm/joint_torques.data[0]", "/piezoarm/joint_torques.data[1]"} <= paths
+    ids = set()
+
+    def walk(node):
+        if isinstance(node, str):
+            ids.add(node)
+        else:
+            walk(node["first"])
+            walk(node["second"])
+
+    walk(layout["layout"])
+    assert ids == set(panels)
