@@ -201,13 +201,14 @@ def test_rate_1_every_message_in_order_byte_identical_with_a_monotonic_clock(
     from diagnostic_msgs.msg import DiagnosticArray
     from rosgraph_msgs.msg import Clock
     from sensor_msgs.msg import JointState
+    from visualization_msgs.msg import MarkerArray
 
     expected = payloads(recorded)
     classes = {TIP: Float64MultiArray, VOLTS: Float64MultiArray, f"{NS}/state": Float64MultiArray,
-               f"{NS}/joint_states": JointState, "/diagnostics": DiagnosticArray}
+               f"{NS}/joint_states": JointState, "/diagnostics": DiagnosticArray, f"{NS}/arm_markers": MarkerArray}
     assert set(expected) == {*classes, "/clock"}
-    # The bag holds the QoS the recorder saw offered: KEEP_LAST 10 (DDS discovery does not carry
-    # the history). Replayed with it, a reader that stalls for 10 messages loses the oldest, as with
+    # The bag holds the QoS the recorder saw offered (history unknown: DDS discovery does not carry
+    # it), which the player offers with its default history, KEEP_LAST 10. Replayed with it, a reader that stalls for 10 messages loses the oldest, as with
     # ros2 bag play; an override (the ros2 bag play way) makes the replay lossless.
     overrides = tmp_path / "qos.yaml"
     overrides.write_text("".join(f"{t}:\n  history: keep_all\n  reliability: reliable\n" for t in classes))

@@ -41,7 +41,8 @@ accepted command's step, the watchdog, the tick timing and the round trip.
 
 Simulated time in lockstep: every stamp (``/diagnostics`` included) is ``k dt``, and
 ``/diagnostics`` is published every ``diagnostics_period_s`` of simulated time without the
-wall-clock figures (a lockstep bag is a deterministic artifact, :mod:`piezoarm_ros.ros.simtime`);
+wall-clock figures (and, while waiting for the peers without ``wait_for_recorder``, every
+``diagnostics_period_s`` of wall time) (a lockstep bag is a deterministic artifact, :mod:`piezoarm_ros.ros.simtime`);
 those (steps/s, round trip) go to the console and to ``run_report``. The plant is the clock's
 source (it publishes ``/clock``), so it does not itself run on ``use_sim_time``.
 """
@@ -192,8 +193,7 @@ class Plant(PiezoNode):
         self.busy_wait_s = p.busy_wait_s if p.mode == "realtime" else 0.0
         self._ready_timer = self.create_timer(0.02, self._check_ready)
         self._watch_timer = self.create_timer(0.1, self._check_lockstep_timeout) if p.mode == "lockstep" else None
-        if p.mode == "realtime":  # lockstep: every diagnostics_period_s of simulated time (_publish_step)
-            self.create_timer(p.diagnostics_period_s, self._publish_diagnostics)
+        self.create_timer(p.diagnostics_period_s, self._diagnostics_tick)
         self.get_logger().info(
             f"plant: {cfg.source}, {model.n_states} states, {m} patches, dt {self.dt * 1e3:g} ms, mode {p.mode}, "
             + (f"{self.n_steps} steps ({p.duration_s:g} s)" if self.n_steps is not None else "no end")
@@ -426,6 +426,12 @@ class Plant(PiezoNode):
                        "round_trips": self.rtt_us.count})
         values.update({f"published {topic}": n for topic, n in sorted(self.published_counts().items())})
         return values
+
+    def _diagnostics_tick(self) -> None:
+        """The wall timer: realtime always; lockstep only while waiting for the peers and not
+        for a recorder (a recorded lockstep run has diagnostics at simulated times only)."""
+        if self.params.mode == "realtime" or not (self.running or self.params.wait_for_recorder):
+            self._publish_diagnostics()
 
     def _publish_diagnostics(self) -> None:
         if self.watchdog_fired:

@@ -20,7 +20,9 @@ finishes the bag and prints the count of every topic. Data reach the OS every
 ``time_source: simulation`` (the launcher's lockstep runs): log and publish time are each
 message's simulated time derived from its own content, and messages are written in simulated
 time order with a fixed tie order (:mod:`piezoarm_ros.ros.simtime`), topics registered as their
-first message is written: two runs of one configuration give byte-identical files. The bag's
+first message is written, chunks ended every ``flush_period_s`` of simulated time: two runs of
+one configuration give byte-identical files (a recorder killed with SIGKILL then loses at most
+``reorder_window_s`` + ``flush_period_s`` of simulated time). The bag's
 ``custom_data`` says which clock it used (``piezoarm.clock``).
 """
 from __future__ import annotations
@@ -54,7 +56,8 @@ class RecorderParams:
     topics: tuple[str, ...] = param("topics to record (empty: every topic under the namespace, /clock and "
                                     "/diagnostics, discovered)", ())
     scan_period_s: float = param("wall period of the topic discovery (s)", 0.25, lo=0.01)
-    flush_period_s: float = param("longest time a message stays in memory before it reaches the OS (s)",
+    flush_period_s: float = param("longest time a message stays in memory before it reaches the OS (s; with "
+                                  "time_source simulation: simulated s, after the reorder window)",
                                   1.0, lo=0.01)
     drain_s: float = param("on SIGINT/SIGTERM, keep taking messages until none came for this long (s)",
                            0.3, lo=0.0)
@@ -93,8 +96,12 @@ class Recorder(PiezoNode):
         self._reorder = ReorderBuffer(p.step_dt_s, int(p.reorder_window_s * 1e9)) if self._sim else None
         self._pending: dict[str, tuple[str, Any]] = {}  # simulation: topics registered at their first message
         self._types: dict[str, str] = {}
-        self._writer = BagWriter(p.output, flush_period_s=p.flush_period_s,
+        # simulation: chunks end every flush_period_s of simulated time (a wall-clock flush would cut
+        # them at other messages each run)
+        self._writer = BagWriter(p.output, flush_period_s=None if self._sim else p.flush_period_s,
                                  custom_data=clock_custom_data(self._sim, p.step_dt_s))
+        self._flush_ns = int(p.flush_period_s * 1e9)
+        self._next_flush_ns = self._flush_ns
         self._subs: dict[str, Any] = {}
         self._skipped: set[str] = set()
         self.received = 0
@@ -157,6 +164,9 @@ class Recorder(PiezoNode):
         self.received += len(self._batch)
         self._batch.clear()
         for t, topic, data in reorder.release(everything=final):
+            if t >= self._next_flush_ns:
+                self._writer.flush()
+                self._next_flush_ns = (t // self._flush_ns + 1) * self._flush_ns
             if topic in self._pending:
                 msg_type, qos = self._pending.pop(topic)
                 self._writer.add_topic(topic, msg_type, qos)
