@@ -35,4 +35,4 @@
     batch_period_s: 0.005       # take the arrived messages in batches every 5 ms (0 = one by one)
     trim_period_s: 5.0          # hand freed heap pages back to the OS every 5 s (glibc malloc_trim; 0 = never)
     time_source: wall           # wall | simulation (`piezoarm sim --mode lockstep` sets simulation)
-    reorder_window_s: 1.0       # simulation: hold messages this much simulated time to write them in order
+    reorder_window_s: 5.0       # simulation: a topic silent this long (simulated s) holds the others back no longer

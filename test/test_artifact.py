@@ -32,8 +32,9 @@ def twins(tmp_path_factory: pytest.TempPathFactory) -> list[SimResult]:
     from concurrent.futures import ThreadPoolExecutor
 
     base = tmp_path_factory.mktemp("artifact")
-    # a reorder window and chunks shorter than the run: messages are released and flushed while it runs
-    params = {"plant": {"marker_amplification": 1.0}, "recorder": {"reorder_window_s": 0.1, "flush_period_s": 0.2}}
+    # chunks shorter than the run: messages are released and flushed while it runs
+    params = {"plant": {"marker_amplification": 1.0, "diagnostics_period_s": 0.05},
+              "recorder": {"flush_period_s": 0.1}}
     with ThreadPoolExecutor(2) as pool:
         futures = [pool.submit(run_sim, TESTBED, base / side / "run", duration_s=DURATION, params=params, log=None,
                                timeout_s=150) for side in ("a", "b")]

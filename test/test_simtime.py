@@ -38,17 +38,23 @@ def test_step_tag_and_stamps_read_from_rclpy_bytes() -> None:
 
 
 def test_reorder_buffer_writes_one_order_whatever_the_arrival() -> None:
-    msgs = [(topic, tagged(f"step={k:010d}", [float(k)])) for k in range(20)
-            for topic in ("/ns/piezo_voltages", "/ns/state", "/ns/tip_state")]
+    topics = ("/ns/piezo_voltages", "/ns/state", "/ns/tip_state")
+    streams = {t: [tagged(f"step={k:010d}", [float(k)]) for k in range(40)] for t in topics}
     expected = None
     rng = np.random.default_rng(1)
-    for _ in range(5):
-        # the three topics interleaved at random, each message up to 3 steps late
-        order = sorted(range(len(msgs)), key=lambda i: i // 3 + rng.uniform(0, 3))
-        buf = ReorderBuffer(0.001, 5_000_000)
+    for _ in range(6):
+        # each topic in its own order (as a reliable reader delivers it), the topics interleaved at
+        # random: one topic's whole backlog may come before another's first message
+        pending = {t: list(v) for t, v in streams.items()}
+        buf = ReorderBuffer(0.001, 10**12)
+        for t in topics:
+            buf.expect(t)
         out = []
-        for i in order:
-            buf.add(msgs[i][0], ARRAY, msgs[i][1])
+        while any(pending.values()):
+            t = rng.choice([t for t in topics if pending[t]])
+            for _ in range(int(rng.integers(1, 25))):
+                if pending[t]:
+                    buf.add(t, ARRAY, pending[t].pop(0))
             out += list(buf.release())
         out += list(buf.release(everything=True))
         assert buf.late == 0
@@ -58,4 +64,12 @@ def test_reorder_buffer_writes_one_order_whatever_the_arrival() -> None:
         expected = expected or out
         assert out == expected
     assert [deserialize_message(d, Float64MultiArray).data[0] for _, topic, d in expected if topic == "/ns/state"] \
-        == [float(k) for k in range(20)]
+        == [float(k) for k in range(40)]
+
+
+def test_a_silent_topic_holds_the_others_back_only_for_the_window() -> None:
+    buf = ReorderBuffer(0.001, 5_000_000)
+    buf.expect("/ns/silent")
+    for k in range(10):
+        buf.add("/ns/state", ARRAY, tagged(f"step={k:010d}", [0.0]))
+    assert [t for t, _, _ in buf.release()] == [0, 1_000_000, 2_000_000, 3_000_000]

@@ -74,8 +74,9 @@ class RecorderParams:
                              "(ros.simtime)", "wall", choices=("wall", "simulation"))
     step_dt_s: float = param("simulation: the step of the step tags (the configuration's simulation.dt_s)",
                              0.0, lo=0.0)
-    reorder_window_s: float = param("simulation: hold messages until one this much (simulated s) newer has "
-                                    "come, to write them in order", 1.0, lo=0.0)
+    reorder_window_s: float = param("simulation: messages are held until every topic has delivered a newer "
+                                    "one, but a topic silent for this long (simulated s) holds the others back "
+                                    "no longer", 5.0, lo=0.0)
 
 
 class Recorder(PiezoNode):
@@ -145,6 +146,8 @@ class Recorder(PiezoNode):
                 continue
             self._subs[topic] = self.create_direct_subscription(
                 cls, topic, partial(self._on_message, topic), compatible_qos([offered]), with_info=True)
+            if self._reorder is not None:
+                self._reorder.expect(topic)
             self.get_logger().info(f"recording {topic} ({msg_type}, {offered.reliability.name.lower()}, "
                                    f"{offered.durability.name.lower()})")
 

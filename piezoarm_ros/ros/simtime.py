@@ -18,10 +18,13 @@ Arrival times never enter, so two runs of the same configuration write the same
 messages in the same order at the same times: byte-identical files.
 
 The recorder receives its topics on independent DDS readers, so the messages of one step do
-not arrive together; :class:`ReorderBuffer` holds them and releases, in the order above, every
-message older than the newest time seen minus a window. The file is deterministic as long as no
-topic lags another by more than that window (the buffer counts the messages that came later
-than that; they are written too, out of order).
+not arrive together (and a recorder behind the run takes one topic's backlog before the
+next's); :class:`ReorderBuffer` holds them. Each topic has one publisher per step stream and a
+reliable reader delivers a topic in order, so no message older than the newest one of a topic
+will come on that topic: the buffer releases, in the order above, every message older than the
+oldest of the topics' newest times (every topic subscribed counts, from its subscription on).
+A topic silent for longer than a window (simulated s) stops holding the others back; only then
+can a message come late (counted, written out of order).
 
 No ROS import: the parsing works on the CDR bytes as DDS delivered them.
 """
@@ -116,7 +119,7 @@ def tie_rank(topic: str) -> int:
 class ReorderBuffer:
     """Messages held until they can be written in simulated-time order (the module docstring).
 
-    ``window_ns``: a message is released once a message ``window_ns`` newer has been seen.
+    ``window_ns``: a silent topic holds the others back at most this long (simulated ns).
     """
 
     def __init__(self, dt_s: float, window_ns: int) -> None:
@@ -124,6 +127,7 @@ class ReorderBuffer:
         self.window_ns = int(window_ns)
         self._heap: list[tuple[int, int, str, bytes]] = []
         self.newest_ns = 0
+        self._newest: dict[str, int] = {}
         self.released_ns = -1
         self.late = 0
         """Messages that arrived after a newer one had been written (written out of order)."""
@@ -131,18 +135,24 @@ class ReorderBuffer:
     def __len__(self) -> int:
         return len(self._heap)
 
+    def expect(self, topic: str) -> None:
+        """``topic`` is subscribed: hold every message until it has delivered its first."""
+        self._newest.setdefault(topic, -1)
+
     def add(self, topic: str, msg_type: str, data: bytes) -> None:
         t = content_time_ns(msg_type, data, self.dt_ns)
         if t is None:
             t = self.newest_ns
         self.newest_ns = max(self.newest_ns, t)
+        self._newest[topic] = max(self._newest.get(topic, -1), t)
         if t < self.released_ns:
             self.late += 1
         heapq.heappush(self._heap, (t, tie_rank(topic), topic, bytes(data)))
 
     def release(self, everything: bool = False) -> Iterator[tuple[int, str, bytes]]:
         """``(time ns, topic, data)`` of every message that is due (all with ``everything``), in order."""
-        horizon = self.newest_ns - self.window_ns
+        lagging = min(self._newest.values(), default=self.newest_ns)
+        horizon = max(lagging, self.newest_ns - self.window_ns)
         heap = self._heap
         while heap and (everything or heap[0][0] < horizon):
             t, _, topic, data = heapq.heappop(heap)
