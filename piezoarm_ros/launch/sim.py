@@ -24,6 +24,12 @@ A node that exits early or with an error makes the run end with
   ``piezoarm bag recover OUT``;
 - the **plant** failing: the others are stopped.
 
+Lockstep runs are in simulated time: the controller and the recorder get ``use_sim_time`` (the
+plant publishes ``/clock``), the recorder writes each message at its simulated time
+(``time_source: simulation``, :mod:`piezoarm_ros.ros.simtime`), so two runs of one
+configuration into the same output name give byte-identical files. The wall-clock figures
+(steps/s, round trip, the launcher's wall time) go to ``OUT/run.json`` and to the console.
+
 Ctrl-C stops every child, finishes the bag and ends with exit code 130. Finally the run's
 summary is read back from the bag (tip RMS and peak displacement in X and Y, peak voltage),
 with the ratios to a ``--baseline`` bag when one is given.
@@ -35,12 +41,14 @@ knows the plant's run has started when the plant creates its ready file
 """
 from __future__ import annotations
 
+import json
 import os
 import sys
 import tempfile
 import time
 from dataclasses import dataclass, field
 from pathlib import Path
+from collections.abc import Mapping
 from typing import IO, Any
 
 from ..analysis.runs import run_summary
@@ -53,8 +61,9 @@ from ..core.simulate import Summary, summary_table
 from ..errors import ConfigError, NodeFailure
 from ..ros.stop import StopRequest, stop_signals
 from .dds import ros_env
-from .lease import DomainLease, OutputClaim
 from .interrupts import deferred
+from .lease import DomainLease, OutputClaim
+from .network import LOOPBACK, Network, Placement
 from .outcome import bag_state, with_bag_state
 from .process import NodeProcess, node_command, nodes_params_file
 
@@ -88,6 +97,8 @@ def run_sim(
     mode: str = "lockstep", control: bool = True, domain_id: int | None = None,
     baseline: str | os.PathLike[str] | None = None, params: dict[str, dict[str, Any]] | None = None,
     log: IO[str] | None = sys.stderr, timeout_s: float | None = None, check_design: bool = True,
+    network: Network = LOOPBACK, remote_controller: bool = False,
+    placement: Mapping[str, Placement] | None = None,
 ) -> SimResult:
     """Run plant, controller and recorder as three processes and record the run into ``out``.
 
@@ -119,6 +130,13 @@ def run_sim(
     check_design
         Design the controller here first, so a failing design is one line before anything
         starts; False when the caller has designed it already (an ``auto`` design takes seconds).
+    network
+        Where DDS may go (:mod:`piezoarm_ros.launch.network`): loopback only by default.
+    remote_controller
+        Do not start the controller: it runs on another host (same domain, ``network`` naming
+        this host's interface and the other host as a peer); the plant waits for it.
+    placement
+        Per node, a command prefix and a network of its own (e.g. ``ip netns exec NS``).
 
     Raises
     ------
@@ -147,6 +165,9 @@ def run_sim(
         "controller": {"config": cfg_path, "mode": mode, "control_enabled": bool(control)},
         "plant": {"config": cfg_path, "mode": mode, "duration_s": duration, "wait_for_recorder": True},
     }
+    if mode == "lockstep":  # simulated time: a deterministic bag
+        node_params["recorder"].update(time_source="simulation", step_dt_s=cfg.simulation.dt_s, use_sim_time=True)
+        node_params["controller"]["use_sim_time"] = True
     for node, extra in (params or {}).items():
         if node not in node_params:
             raise ConfigError(f"--param: unknown node {node!r} (allowed: {', '.join(NODES)})")
@@ -158,16 +179,20 @@ def run_sim(
     stop = StopRequest(interrupt=True)
     with OutputClaim(out_dir) as claim, DomainLease(domain_id) as lease, stop_signals(stop), \
             tempfile.TemporaryDirectory(prefix="piezoarm-run-") as run_dir:
-        env = ros_env(lease.domain_id)
+        node_params["plant"].setdefault("run_report", str(Path(run_dir) / "plant.json"))
         procs: dict[str, NodeProcess] = {}
         try:
             for node in NODES:
+                if node == "controller" and remote_controller:
+                    continue
+                where = (placement or {}).get(node, Placement(network=network))
+                env = ros_env(lease.domain_id, network=where.network)
+                command = [*where.prefix, *node_command(node, node_params[node], params_file=params_file)]
                 with deferred(stop):
-                    procs[node] = NodeProcess(node, node_command(node, node_params[node], params_file=params_file),
-                                              env, log, NICENESS.get(node, 0),
+                    procs[node] = NodeProcess(node, command, env, log, NICENESS.get(node, 0),
                                               Path(run_dir) / "plant.ready" if node == "plant" else None)
             failure = _wait_for_plant(procs, timeout_s, log)
-            early = {node: procs[node].returncode for node in ("controller", "recorder")}
+            early = {node: procs[node].returncode for node in ("controller", "recorder") if node in procs}
             with deferred(stop):
                 codes = _stop_in_order(procs)
         except BaseException as exc:  # Ctrl-C (KeyboardInterrupt) or a launcher error: stop everything, in order
@@ -176,7 +201,7 @@ def run_sim(
             if isinstance(exc, KeyboardInterrupt):
                 raise KeyboardInterrupt(bag_state(out_dir, claim)) from None
             raise
-        for node in ("controller", "recorder"):
+        for node in early:
             if failure is None and early[node] is not None:
                 failure = procs[node].failure("ended before the plant finished: ", early[node])
             elif failure is None and codes[node] != 0:
@@ -186,13 +211,29 @@ def run_sim(
             failure = plant_failure if failure is None else NodeFailure(f"{failure}; {plant_failure}")
         if failure is not None:
             raise with_bag_state(failure, out_dir, claim)
-    wall = time.monotonic() - t0
+        wall = time.monotonic() - t0
+        _write_run_json(out_dir, Path(node_params["plant"]["run_report"]), wall, log)
     with BagReader(out_dir) as reader:
         counts = {t: i.message_count for t, i in reader.topics.items()}
     summary = bag_summary(out_dir, "controlled" if control else "uncontrolled", cfg)
     base = bag_summary(baseline, f"baseline {Path(baseline).name}"[:22], cfg) if baseline is not None else None
     table = summary_table([base, summary] if base else [summary], baseline=base)
     return SimResult(out_dir, lease.domain_id, codes, counts, summary, base, wall, table)
+
+
+def _write_run_json(out_dir: Path, plant_report: Path, wall_s: float, log: IO[str] | None) -> None:
+    """``OUT/run.json``: the run's wall-clock figures (the plant's and the launcher's), kept out
+    of the bag so that a lockstep bag is the same file every time; also one console line."""
+    try:
+        figures = json.loads(plant_report.read_text())
+    except (OSError, ValueError):
+        figures = {}
+    figures["launcher_wall_s"] = wall_s
+    (out_dir / "run.json").write_text(json.dumps(figures, indent=2, sort_keys=True) + "\n")
+    if log is not None:
+        rate = figures.get("steps_per_s")
+        print(f"[launch] wall {wall_s:.2f} s" + (f", {rate:.0f} steps/s" if isinstance(rate, (int, float)) else "")
+              + f" (run.json in {out_dir})", file=log, flush=True)
 
 
 def _stop_in_order(procs: dict[str, NodeProcess]) -> dict[str, int]:
@@ -215,7 +256,7 @@ def _wait_for_plant(procs: dict[str, NodeProcess], timeout_s: float | None,
         code = procs["recorder"].returncode
         if code is not None:
             return procs["recorder"].failure("ended before the plant finished: ", code)
-        code = procs["controller"].returncode
+        code = procs["controller"].returncode if "controller" in procs else None
         if code is not None and lost is None:
             if not procs["plant"].ready():
                 return procs["controller"].failure("ended before the plant finished: ", code)
