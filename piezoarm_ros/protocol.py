@@ -5,7 +5,8 @@ and ``/diagnostics``.
 
 The step tag
 ------------
-Every ``Float64MultiArray`` on ``state``, ``tip_state`` and ``piezo_voltages`` has two layout
+Every ``Float64MultiArray`` on ``state``, ``tip_state``, ``measurements``, ``state_estimate`` and
+``piezo_voltages`` has two layout
 dimensions: ``dim[0]`` describes ``data`` (its label names the fields, ``size = stride = len``),
 ``dim[1] = (label="step=K", size=1, stride=1)`` tags the message with the simulation step ``K``
 (time ``t = K dt``) it belongs to; the layout stays a valid ``len x 1`` array for generic
@@ -25,6 +26,8 @@ TIP_TOPIC = "tip_state"
 JOINT_TOPIC = "joint_states"
 VOLTAGE_TOPIC = "piezo_voltages"
 APPLIED_TOPIC = "applied_voltages"
+MEASUREMENTS_TOPIC = "measurements"
+ESTIMATE_TOPIC = "state_estimate"
 CLOCK_TOPIC = "/clock"
 DIAGNOSTICS_TOPIC = "/diagnostics"
 
@@ -35,6 +38,18 @@ TIP_LABEL = "x,y,theta,vx,vy,omega"
 STEP_PREFIX = "step="
 STEP_DIGITS = 10
 MODES = ("lockstep", "realtime")
+
+
+def measurement_label(labels: tuple[str, ...] | list[str]) -> str:
+    """The ``dim[0]`` label of ``measurements``: every entry's name (``SensorModel.labels``,
+    e.g. ``encoder shoulder [rad]``), comma-separated, in the order of ``data``."""
+    return ",".join(labels)
+
+
+def estimate_label(n_modes: int) -> str:
+    """The ``dim[0]`` label of ``state_estimate``: the modal coordinates ``ẑ = [η, η̇]`` of the
+    ``n_modes`` designed modes, ``eta_1..eta_N,etadot_1..etadot_N``."""
+    return ",".join([f"eta_{i}" for i in range(1, n_modes + 1)] + [f"etadot_{i}" for i in range(1, n_modes + 1)])
 
 
 def format_step(step: int | None) -> str:

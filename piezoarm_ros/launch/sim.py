@@ -46,6 +46,7 @@ from typing import IO, Any
 from ..analysis.runs import run_summary
 from ..bag import BagReader
 from ..core.config import Config, load_config
+from ..core.lqg import design_lqg
 from ..core.lqr import design_lqr
 from ..core.model import build_model
 from ..core.simulate import Summary, summary_table
@@ -128,7 +129,9 @@ def run_sim(
     cfg = load_config(config)
     model = build_model(cfg)
     if control:
-        design_lqr(model)
+        regulator = design_lqr(model)
+        if cfg.controller.feedback == "estimate":
+            design_lqg(model, regulator)  # a spillover-unstable or unobservable LQG design fails here
     duration = cfg.simulation.duration_s if duration_s is None else float(duration_s)
     if not duration > 0:
         raise ConfigError(f"--duration: {duration_s!r} is not allowed (allowed: a number > 0)")

@@ -12,6 +12,14 @@ lockstep run reproduces the core to rounding.
 zeros: the uncontrolled baseline on the same stack. A state of the wrong length or with
 NaN/infinity is rejected (counted, rate-limited warning) and not answered.
 
+With ``controller.feedback: estimate`` (LQG, :mod:`.feedback`) it subscribes to ``measurements``
+instead of ``state``, runs the Kalman filter of :func:`piezoarm_ros.core.lqg.design_lqg` (designed
+at start-up; the design time, the estimator's slowest poles and the full plant's closed-loop
+spectral radius are logged; a spillover-unstable or unobservable design is refused with one
+line and exit code 3) and publishes its estimate ``ẑ_{k|k}`` on ``state_estimate`` (modal
+coordinates ``eta_1..eta_N, etadot_1..etadot_N``, tagged with the measurement's step) before the
+command answering it.
+
 In ``lockstep`` mode the controller reads every state (KEEP_ALL); in ``realtime`` it keeps only
 the newest one (KEEP_LAST 1), so it never works on stale states.
 """
@@ -20,19 +28,19 @@ from __future__ import annotations
 from dataclasses import dataclass
 from typing import Any
 
-import numpy as np
 from diagnostic_msgs.msg import DiagnosticArray, DiagnosticStatus
 from rcl_interfaces.msg import SetParametersResult
 from rclpy.parameter import Parameter
 from std_msgs.msg import Float64MultiArray
 
 from ..core.lqr import damping_ratios, design_lqr
-from ..protocol import DIAGNOSTICS_TOPIC, MODES, STATE_LABEL, STATE_TOPIC, VOLTAGE_TOPIC
+from ..protocol import DIAGNOSTICS_TOPIC, MODES, VOLTAGE_TOPIC
 from ..ros.diagnostics import FaultCounter, diagnostic_status
 from ..ros.params import load_model, param
 from ..ros.qos import DIAGNOSTICS_QOS, stream_qos
 from ..ros.spin import PiezoNode, run_node
-from ..ros.wire import ArrayWire, aligned, aligned_empty, as_doubles, decode_checked, float_array, set_step
+from ..ros.wire import ArrayWire, as_doubles, decode_checked, float_array, set_step
+from .feedback import make_feedback
 
 
 @dataclass(frozen=True)
@@ -58,22 +66,22 @@ class Controller(PiezoNode):
         p = self.params
         cfg, model = load_model(p.config)
         self.design = design = design_lqr(model)
+        self.feedback = feedback = make_feedback(model, design)  # u = [e; tau_s, tau_e] from state or estimate
         self.control_enabled = p.control_enabled
-        # operands in 64-byte-aligned buffers: identical bytes on every run (common.aligned_empty)
-        self._neg_k = aligned(-design.K)
         self._lim = design.voltage_limit
-        self._n = model.n_states
-        self._xbuf, self._ubuf = aligned_empty(model.n_states), aligned_empty(model.n_patches)
-        self._zero = np.zeros(model.n_patches)
+        self._m = model.n_patches
         self.answered = 0
         self.faults = FaultCounter(self.get_logger())
         self._label = ",".join(model.ss.input_names)
-        # states come in and commands go out as CDR bytes of fixed layouts (common.ArrayWire)
-        self._wire_state = ArrayWire(STATE_LABEL, model.n_states)
+        # inputs come in and commands go out as CDR bytes of fixed layouts (common.ArrayWire)
+        self._wire_state = ArrayWire(feedback.input_label, feedback.input_size)
         self._wire_cmd = ArrayWire(self._label, model.n_patches)
         self._pub = self.create_publisher(Float64MultiArray, VOLTAGE_TOPIC, stream_qos(p.mode, depth=p.qos_depth))
+        self._pub_est = (self.create_publisher(Float64MultiArray, feedback.estimate_topic,
+                                               stream_qos(p.mode, depth=p.qos_depth))
+                         if feedback.estimate_topic is not None else None)
         self._sub = self.create_direct_subscription(
-            Float64MultiArray, STATE_TOPIC, self._on_state,
+            Float64MultiArray, feedback.input_topic, self._on_state,
             stream_qos(p.mode, depth=p.qos_depth, subscriber_newest=p.mode == "realtime"))
         self._pub_diag = self.create_publisher(DiagnosticArray, DIAGNOSTICS_TOPIC, DIAGNOSTICS_QOS)
         self.create_timer(p.diagnostics_period_s, self._publish_diagnostics)
@@ -83,7 +91,7 @@ class Controller(PiezoNode):
         self.get_logger().info(
             f"LQR designed in {design.seconds * 1e3:.1f} ms ({design.order}, {design.design}, "
             f"{cfg.controller.modes} modes, limit {self._lim:g} V); closed loop: {modes}; "
-            f"control {'on' if self.control_enabled else 'OFF (zero volts)'}, mode {p.mode}")
+            f"control {'on' if self.control_enabled else 'OFF (zero volts)'}, mode {p.mode}; {feedback.describe()}")
 
     def _on_parameters(self, params: list[Parameter]) -> SetParametersResult:
         for prm in params:
@@ -95,17 +103,16 @@ class Controller(PiezoNode):
         return SetParametersResult(successful=True)
 
     def _on_state(self, data: bytes) -> None:
-        """Answer one serialized state with ``clip(-K x)`` (zeros when control is off)."""
-        checked = decode_checked(self._wire_state, data, self.faults, "state (not answered)")
+        """Answer one serialized input (state or measurements) with the feedback's command
+        (zeros when control is off); the patch voltages are ``u[:m]`` of the full vector."""
+        checked = decode_checked(self._wire_state, data, self.faults, f"{self.feedback.input_topic} (not answered)")
         if checked is None:
             return
         tag, x = checked
-        if self.control_enabled:
-            np.copyto(self._xbuf, x)
-            u = np.matmul(self._neg_k, self._xbuf, out=self._ubuf)
-            np.clip(u, -self._lim, self._lim, out=u)
-        else:
-            u = self._zero
+        full = self.feedback.command(tag, x, self.control_enabled)
+        u = full[: self._m]
+        if self._pub_est is not None and tag is not None:
+            self.publish_waiting(self._pub_est, self.feedback.estimate_wire.encode(tag, self.feedback.estimate))
         if tag is not None:
             self.publish_waiting(self._pub, self._wire_cmd.encode(tag, u))
         else:  # an untagged state (a third-party publisher): an untagged answer

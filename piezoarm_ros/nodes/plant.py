@@ -6,8 +6,11 @@ unless said:
 - ``state``: ``X_k = [q, q̇]`` (2n values; m, rad, m/s, rad/s) in the order of
   ``model.arm.state_labels()``; ``tip_state``: node 11 ``[x, y, θ, vx, vy, ω]``, world frame,
   absolute, SI;
+- ``measurements``: the configured ``sensors`` (:mod:`.sensing`; the layout names every entry),
+  ``y_k`` from ``X_k`` and the command applied over the last step, with seeded noise;
 - ``joint_states`` (sensor_msgs/JointState): shoulder, elbow, wrist; position = configured angle
-  + elastic rotation across the joint (rad), velocity (rad/s), effort = the joint spring's moment
+  + elastic rotation across the joint (rad; the encoder reading, noise included, when
+  ``sensors.encoders`` is enabled), velocity (rad/s), effort = the joint spring's moment
   (N·m); stamp = simulation time, ``frame_id = "world"``;
 - ``/clock``: simulation time ``k dt``; ``/diagnostics`` every ``diagnostics_period_s`` (wall);
 - ``applied_voltages`` (realtime only): the ``u_k`` of ``X_{k+1} = Φ X_k + Γ0 u_k`` (V, one per
@@ -53,9 +56,10 @@ from std_msgs.msg import Float64MultiArray
 from ..core.arm import JOINT_NAMES
 from . import PLANT_RUNNING, announce_ready
 from .commands import CommandGate
+from .sensing import PlantSensing, sensors_enabled
 from ..protocol import (
-    APPLIED_TOPIC, CLOCK_TOPIC, DIAGNOSTICS_TOPIC, JOINT_TOPIC, MODES, STATE_LABEL,
-    STATE_TOPIC, TIP_LABEL, TIP_TOPIC, VOLTAGE_TOPIC,
+    APPLIED_TOPIC, CLOCK_TOPIC, DIAGNOSTICS_TOPIC, ESTIMATE_TOPIC, JOINT_TOPIC, MEASUREMENTS_TOPIC, MODES,
+    STATE_LABEL, STATE_TOPIC, TIP_LABEL, TIP_TOPIC, VOLTAGE_TOPIC,
 )
 from ..ros.diagnostics import FaultCounter, Histogram, diagnostic_status
 from ..ros.libc import set_timer_slack
@@ -123,11 +127,15 @@ class Plant(PiezoNode):
         self.k = 0
         self._zero = np.zeros(m)
         self._u = self._zero
+        self._estimate_fb = cfg.controller.feedback == "estimate"  # the controller reads measurements
+        self._sensing = PlantSensing(model) if self._estimate_fb or sensors_enabled(model) else None
 
         stream = stream_qos(p.mode, depth=p.qos_depth)
         self._pub_state = self.create_publisher(Float64MultiArray, STATE_TOPIC, stream)
         self._pub_tip = self.create_publisher(Float64MultiArray, TIP_TOPIC, stream)
         self._pub_joint = self.create_publisher(JointState, JOINT_TOPIC, stream)
+        self._pub_meas = (self.create_publisher(Float64MultiArray, MEASUREMENTS_TOPIC, stream)
+                          if self._sensing is not None else None)
         self._pub_clock = self.create_publisher(Clock, CLOCK_TOPIC, stream)
         self._pub_diag = self.create_publisher(DiagnosticArray, DIAGNOSTICS_TOPIC, DIAGNOSTICS_QOS)
         self._pub_applied = (self.create_publisher(Float64MultiArray, APPLIED_TOPIC, stream)
@@ -179,14 +187,15 @@ class Plant(PiezoNode):
     def _peers_ready(self) -> bool:
         """The controller (and, if asked, the recorder) are matched on every topic."""
         ctrl = self._sub_cmd.get_publisher_count() >= 1
+        loop = self._pub_meas if self._estimate_fb else self._pub_state  # what the controller reads
         if not self.params.wait_for_recorder:
-            return ctrl and self._pub_state.get_subscription_count() >= 1
+            return ctrl and loop.get_subscription_count() >= 1
         streams = [self._pub_tip, self._pub_joint, self._pub_clock, self._pub_diag]
-        if self._pub_applied is not None:
-            streams.append(self._pub_applied)
-        return (ctrl and self._pub_state.get_subscription_count() >= 2
+        streams += [pub for pub in (self._pub_state, self._pub_meas, self._pub_applied) if pub not in (None, loop)]
+        return (ctrl and loop.get_subscription_count() >= 2
                 and all(pub.get_subscription_count() >= 1 for pub in streams)
-                and self.count_subscribers(self._voltage_topic) >= 2)
+                and self.count_subscribers(self._voltage_topic) >= 2
+                and (not self._estimate_fb or self.count_subscribers(self.resolve_topic_name(ESTIMATE_TOPIC)) >= 1))
 
     def _check_ready(self) -> None:
         now = time.monotonic()
@@ -237,14 +246,19 @@ class Plant(PiezoNode):
         self._pub_times[k % RING] = time.perf_counter()
         if not self.publish_waiting(self._pub_state, data):
             return
+        if self._sensing is not None:
+            self._sensing.measure(x)
+            if not self.publish_waiting(self._pub_meas, self._sensing.encode(k)):
+                return
         self._sent_at = time.perf_counter()
         sec, nsec = stamp(k * self.dt_ns)
         np.matmul(self._c_tip, x, out=self._tip)
         np.matmul(self._c_j, x, out=self._jv)
         jv = self._jv + self._j_off
         effort = self._j_k * (jv[:3] - self._j_off[:3])
+        pos = jv[:3] if self._sensing is None else self._sensing.joint_positions(jv[:3])
         ok = (self.publish_waiting(self._pub_tip, self._wire_tip.encode(k, self._tip + self._tip_off))
-              and self.publish_waiting(self._pub_joint, self._wire_joint.encode(sec, nsec, jv[:3], jv[3:], effort)))
+              and self.publish_waiting(self._pub_joint, self._wire_joint.encode(sec, nsec, pos, jv[3:], effort)))
         if ok and (self.params.mode == "realtime" or k % self.params.clock_every == 0 or k == self.n_steps):
             self.publish_waiting(self._pub_clock, self._wire_clock.encode(sec, nsec))
 
@@ -254,6 +268,8 @@ class Plant(PiezoNode):
         np.matmul(self._phi, self.x, out=self._t1)
         np.matmul(self._gam, self._ubuf, out=self._t2)
         np.add(self._t1, self._t2, out=self.x)
+        if self._sensing is not None:
+            self._sensing.applied(self._ubuf)  # u_{k-1} of the next measurement
         self.k += 1
 
     def _on_command(self, data: bytes) -> None:
