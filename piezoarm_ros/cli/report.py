@@ -7,9 +7,11 @@ import math
 import os
 from pathlib import Path
 
+from ..analysis.estimation import estimate_figure_path, estimated_runs, estimation_error, estimation_text, plot_estimate
 from ..analysis.metrics import parse_window
 from ..analysis.report import build_report, choose_baseline, report_text
 from ..analysis.runs import find_config, load_runs
+from ..core.config import load_config
 from ..errors import ConfigError
 
 
@@ -37,10 +39,13 @@ def cmd_report(args: argparse.Namespace) -> int:
     if baseline is not None:  # the baseline's row first
         runs = [baseline] + [r for r in runs if r is not baseline]
     report = build_report(runs, windows, args.band, baseline, str(config))
+    estimates = [estimation_error(r) for r in estimated_runs(bags, load_config(config), args.namespace)]
+    if estimates:  # LQG runs: truth minus estimate per designed mode
+        report["estimation"] = estimates
     if args.json:
         print(json.dumps(report, indent=2))
     else:
-        print(report_text(report, runs, windows))
+        print("\n\n".join([report_text(report, runs, windows), *map(estimation_text, estimates)]))
     return 0
 
 
@@ -52,6 +57,10 @@ def cmd_plot(args: argparse.Namespace) -> int:
     window = parse_window(args.window) if args.window else None
     plot_response(runs, args.output, window=window, title=args.title)
     print(f"figure written to {args.output} ({', '.join(r.legend for r in runs)})")
+    estimated = estimated_runs(bags, load_config(find_config(args.config)), args.namespace)
+    if estimated:  # LQG runs: the true and the estimated tip position
+        plot_estimate(estimated, estimate_figure_path(args.output))
+        print(f"true and estimated tip position written to {estimate_figure_path(args.output)}")
     return 0
 
 
@@ -72,7 +81,8 @@ def register(sub: argparse._SubParsersAction) -> None:
     p.add_argument("--title", help="figure title")
     p.set_defaults(func=cmd_plot)
 
-    p = sub.add_parser("report", help="peak/RMS, settling, decay and voltages of recorded runs, with ratios")
+    p = sub.add_parser("report", help="peak/RMS, settling, decay and voltages of recorded runs, with ratios "
+                                      "(and the estimation error of LQG runs)")
     _common(p)
     p.add_argument("--window", action="append", default=[], metavar="T0:T1",
                    help="time window in s (repeatable; default: the whole run), e.g. 0:5 or 10:")
