@@ -2,17 +2,23 @@
 
 ``piezoarm simulate`` is the core's own closed-loop simulation of a configuration: an
 uncontrolled and a controlled run (the sampled loop the ROS stack reproduces) and, with
-``--continuous``, the paper's Eq. 9 loop, with the summary table.
+``--continuous``, the paper's Eq. 9 loop, with the summary table. With ``controller.feedback:
+estimate`` the controlled run is the LQG loop (:func:`~piezoarm_ros.core.lqg.simulate_lqg`, what
+the ROS stack then runs), with the full-state run beside it as the reference, the estimation
+error of the first modes and the full plant's closed-loop spectral radius. ``piezoarm modes``
+prints the estimator's slowest poles of such a configuration.
 """
 from __future__ import annotations
 
 import argparse
+import dataclasses
 import json
 
 import numpy as np
 
 from ..core.arm import link_mass
 from ..core.config import load_config, schema_text
+from ..core.lqg import LqgDesign, design_lqg, simulate_lqg
 from ..core.lqr import check_sampled_loop, closed_loop_matrix, damping_ratios, design_lqr
 from ..errors import DesignError
 from ..core.model import Model, build_model
@@ -72,7 +78,22 @@ def cmd_modes(args: argparse.Namespace) -> int:
 
         plot_mode_shapes(model, args.plot, args.plot_modes)
         print(f"\nmode shapes written to {args.plot}")
+    if model.config.controller.feedback == "estimate":
+        lqg = design_lqg(model, design_lqr(model))
+        print("\n" + lqg_text(lqg))
     return 0
+
+
+def lqg_text(lqg: LqgDesign, count: int = 4) -> str:
+    """The LQG design in a few lines: sensors, design time, the estimator's slowest poles
+    (frequency and damping), the full plant's closed-loop spectral radius."""
+    poles = lqg.gain.poles[lqg.gain.poles.imag >= 0]
+    slow = poles[np.argsort(-np.abs(poles))[:count]]
+    s = np.log(slow.astype(complex)) / lqg.design_model.dt
+    return (f"LQG: Kalman filter on {lqg.design_model.n_modes} modes from {', '.join(dict.fromkeys(lqg.sensors.kinds))} "
+            f"({lqg.sensors.size} measurements), designed in {lqg.seconds * 1e3:.0f} ms; full-plant closed-loop "
+            f"spectral radius {lqg.radius:.9f}\nestimator's slowest poles: " + ", ".join(
+                f"|z| {abs(z):.7f} ({abs(p) / (2 * np.pi):.4g} Hz, zeta {-p.real / abs(p):.3g})" for z, p in zip(slow, s)))
 
 
 def cmd_simulate(args: argparse.Namespace) -> int:
@@ -90,6 +111,17 @@ def cmd_simulate(args: argparse.Namespace) -> int:
     else:
         design = design_lqr(model)
         runs.append(summarize(simulate_sampled(model, design, duration=args.duration)))
+    lqg_lines: list[str] = []
+    if model.config.controller.feedback == "estimate" and not args.continuous:
+        lqg = design_lqg(model, design)
+        out = simulate_lqg(model, lqg, duration=args.duration)
+        runs[-1] = dataclasses.replace(runs[-1], label="full state")
+        runs.append(dataclasses.replace(summarize(out.run), label="LQG (estimate)"))
+        nm = lqg.design_model.n_modes
+        err = np.sqrt(np.mean((out.run.X @ lqg.design_model.filter.T - out.Z) ** 2, axis=0))[:nm]
+        lqg_lines = [lqg_text(lqg), "estimation error (RMS of true minus estimated eta, kg^0.5 m) of the first "
+                     "modes: " + ", ".join(f"{f:.4g} Hz: {e:.3e}" for f, e in
+                                            list(zip(lqg.design_model.frequencies_hz, err))[:6])]
     if args.continuous:
         runs.append(summarize(simulate_continuous(model, design, duration=args.duration)))
     if args.json:
@@ -104,5 +136,6 @@ def cmd_simulate(args: argparse.Namespace) -> int:
         f"{fr:.4g} Hz: {100 * z:.3g}%" for fr, z in list(zip(freq, zeta))[:6]))
     print(f"simulated {unc.t[-1]:g} s at dt = {unc.t[1] - unc.t[0]:g} s, initial deformation "
           f"{model.config.simulation.initial_deformation}\n")
+    print("\n".join(lqg_lines + [""]) if lqg_lines else "", end="")
     print(summary_table(runs, runs[0]))
     return 0
