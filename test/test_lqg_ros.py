@@ -1,0 +1,191 @@
+"""Output feedback (LQG, issue 11) on the ROS stack: ``measurements`` from the plant, the Kalman
+filter in the controller, ``state_estimate``, and the tools that read them.
+
+The runs use the printed testbed's LQG configuration with the patches alone (the plant of this
+branch steps the patch voltages; the hybrid case needs the joint torque stream) and fixed input
+weights (a short design): a 38-mode regulator on a 38-mode Kalman filter from encoders, tracker
+and patch strain. The references are the core's own loop (:func:`simulate_lqg`), the bags read
+back with rosbags (an independent reader), and the modal filter computed here from the model's
+matrices.
+"""
+from __future__ import annotations
+
+from pathlib import Path
+from typing import Any
+
+import numpy as np
+import pytest
+from conftest import REPO
+
+from piezoarm_ros.core.config import load_config
+from piezoarm_ros.core.lqg import design_lqg, simulate_lqg
+from piezoarm_ros.core.lqr import design_lqr
+from piezoarm_ros.core.model import build_model
+
+rclpy = pytest.importorskip("rclpy")
+
+from piezoarm_ros.launch.sim import SimResult, run_sim  # noqa: E402
+
+NS = "/piezoarm"
+DURATION = 1.0
+STEPS = 1000
+LQG_YAML = REPO / "config" / "testbed_hybrid_lqg.yaml"
+
+
+def lqg_config(path: Path, modal_order: int = 38) -> Path:
+    """The hybrid LQG configuration with the motors off, fixed input weights, ``modal_order``."""
+    text = LQG_YAML.read_text()
+    for old, new in (("shoulder: {enabled: true", "shoulder: {enabled: false"),
+                     ("elbow: {enabled: true", "elbow: {enabled: false"),
+                     ("input_weight: auto", "input_weight: fixed"),
+                     ("modal_order: 38 ", f"modal_order: {modal_order} ")):
+        assert text.count(old) == 1, old
+        text = text.replace(old, new)
+    path.write_text(text)
+    return path
+
+
+@pytest.fixture(scope="module")
+def config(tmp_path_factory: pytest.TempPathFactory) -> Path:
+    return lqg_config(tmp_path_factory.mktemp("cfg") / "lqg_patches.yaml")
+
+
+@pytest.fixture(scope="module")
+def case(config: Path) -> tuple[Any, Any]:
+    model = build_model(load_config(config))
+    return model, design_lqg(model, design_lqr(model))
+
+
+@pytest.fixture(scope="module")
+def runs(config: Path, tmp_path_factory: pytest.TempPathFactory) -> dict[str, SimResult]:
+    """Two lockstep LQG runs of 1 s at the same time, each on its own domain."""
+    from concurrent.futures import ThreadPoolExecutor
+
+    base = tmp_path_factory.mktemp("lqg")
+    with ThreadPoolExecutor(2) as pool:
+        futures = {name: pool.submit(run_sim, config, base / name, duration_s=DURATION, log=None, timeout_s=200)
+                   for name in ("a", "b")}
+        return {name: f.result() for name, f in futures.items()}
+
+
+def read_bag(bag: Path) -> dict[str, list[Any]]:
+    """Every message, decoded by rosbags (not by the project's reader)."""
+    from rosbags.rosbag2 import Reader
+    from rosbags.typesys import Stores, get_typestore
+
+    store = get_typestore(Stores.ROS2_JAZZY)
+    out: dict[str, list[Any]] = {}
+    with Reader(bag) as reader:
+        for conn, _t, raw in reader.messages():
+            out.setdefault(conn.topic, []).append(store.deserialize_cdr(raw, conn.msgtype))
+    return out
+
+
+def data(msgs: list[Any]) -> np.ndarray:
+    return np.array([np.asarray(m.data) for m in msgs])
+
+
+def assert_close(actual: np.ndarray, expected: np.ndarray, rtol: float = 1e-9) -> None:
+    """Relative agreement per column, scaled by the column's largest magnitude."""
+    assert actual.shape == expected.shape
+    scale = np.maximum(np.abs(expected).max(axis=0), 1e-300)
+    err = np.abs(actual - expected) / scale
+    assert err.max() <= rtol, f"relative error {err.max():.3e} > {rtol:g}"
+
+
+def test_lockstep_lqg_run_equals_the_core_loop(runs: dict[str, SimResult], case: tuple[Any, Any]) -> None:
+    model, lqg = case
+    core = simulate_lqg(model, lqg, duration=DURATION)
+    got = read_bag(runs["a"].out)
+    assert runs["a"].exit_codes == {"plant": 0, "controller": 0, "recorder": 0}
+    for topic in ("state", "measurements", "state_estimate", "piezo_voltages", "joint_states"):
+        assert runs["a"].counts[f"{NS}/{topic}"] == STEPS + 1, topic
+    assert_close(data(got[f"{NS}/state"]), core.run.X)
+    assert_close(data(got[f"{NS}/measurements"]), core.Y)
+    assert_close(data(got[f"{NS}/state_estimate"]), core.Z)
+    assert_close(data(got[f"{NS}/piezo_voltages"]), core.run.U)
+    # the loop is closed on the estimate: the commands saturate at first (the estimator starts at 0)
+    assert np.abs(core.run.U).max() == lqg.regulator.voltage_limit
+    assert np.abs(core.Z[-1] - core.run.X[-1] @ lqg.design_model.filter.T).max() < np.abs(core.Z[-1]).max()
+
+
+def test_two_lockstep_lqg_runs_give_identical_messages(runs: dict[str, SimResult]) -> None:
+    a, b = read_bag(runs["a"].out), read_bag(runs["b"].out)
+    for topic in ("state", "tip_state", "measurements", "state_estimate", "piezo_voltages"):
+        ma, mb = a[f"{NS}/{topic}"], b[f"{NS}/{topic}"]
+        assert [[d.label for d in m.layout.dim] for m in ma] == [[d.label for d in m.layout.dim] for m in mb]
+        assert np.array_equal(data(ma), data(mb)), topic
+    ja, jb = a[f"{NS}/joint_states"], b[f"{NS}/joint_states"]
+    for field in ("position", "velocity", "effort"):
+        assert np.array_equal(np.array([getattr(m, field) for m in ja]), np.array([getattr(m, field) for m in jb]))
+
+
+def test_measurement_and_estimate_layouts_name_every_entry(runs: dict[str, SimResult], case: tuple[Any, Any]) -> None:
+    model, lqg = case
+    got = read_bag(runs["a"].out)
+    meas = got[f"{NS}/measurements"]
+    expected = (["encoder shoulder [rad]", "encoder elbow [rad]", "encoder wrist [rad]", "tracker x [m]",
+                 "tracker y [m]"] + [f"strain patch_e{e} [1]" for e in (2, 4, 6, 8, 10)])
+    dim = meas[0].layout.dim
+    assert dim[0].label.split(",") == expected and dim[0].size == dim[0].stride == len(expected)
+    assert [m.layout.dim[1].label for m in meas] == [f"step={k:010d}" for k in range(STEPS + 1)]
+    est = got[f"{NS}/state_estimate"]
+    n = model.config.controller.modal_order
+    assert est[0].layout.dim[0].label.split(",") == [f"eta_{i}" for i in range(1, n + 1)] + [
+        f"etadot_{i}" for i in range(1, n + 1)]
+    assert [m.layout.dim[1].label for m in est] == [f"step={k:010d}" for k in range(STEPS + 1)]
+    # joint_states carries the encoder readings (noise and all), the velocities stay the truth
+    y = data(meas)
+    js = got[f"{NS}/joint_states"]
+    assert np.array_equal(np.array([m.position for m in js]), y[:, :3])
+    cj, offj, _ = model.arm.joint_output()
+    truth = data(got[f"{NS}/state"]) @ cj.T + offj
+    noise = np.array([m.position for m in js]) - truth[:, :3]
+    assert 0.5e-5 < noise.std() < 2e-5  # the configured 1e-5 rad
+    assert_close(np.array([m.velocity for m in js]), truth[:, 3:])
+
+
+def test_report_estimation_error_is_the_hand_computation(runs: dict[str, SimResult], config: Path,
+                                                         case: tuple[Any, Any], capsys: pytest.CaptureFixture) -> None:
+    import json
+
+    from piezoarm_ros.cli import main
+
+    model, _ = case
+    got = read_bag(runs["a"].out)
+    x, z_hat = data(got[f"{NS}/state"]), data(got[f"{NS}/state_estimate"])
+    nm = z_hat.shape[1] // 2
+    n = model.arm.n_dof
+    phi_m = model.modes.shapes[:, :nm].T @ model.arm.system.M  # η = Φ_Nᵀ M q
+    err = np.hstack([x[:, :n] @ phi_m.T, x[:, n:] @ phi_m.T]) - z_hat
+    rms = np.sqrt(np.mean(err**2, axis=0))
+    assert main(["report", str(runs["a"].out), "--config", str(config), "--json"]) == 0
+    report = json.loads(capsys.readouterr().out)
+    modes = report["estimation"][0]["modes"]
+    assert len(modes) == nm
+    np.testing.assert_allclose([m["rms_error_eta"] for m in modes], rms[:nm], rtol=1e-12)
+    np.testing.assert_allclose([m["rms_error_etadot"] for m in modes], rms[nm:], rtol=1e-12)
+
+
+def test_controller_refuses_a_spillover_unstable_lqg_design(start_node: Any, tmp_path: Path) -> None:
+    cfg = lqg_config(tmp_path / "lqg12.yaml", modal_order=12)
+    proc = start_node("controller", config=str(cfg))
+    code = proc.proc.wait(timeout=120)
+    proc.stop()
+    lines = [ln for ln in proc.tail if ln.strip()]
+    fatal = [ln for ln in lines if "FATAL" in ln]
+    assert code == 3, lines
+    assert len(fatal) == 1 and "Traceback" not in "\n".join(lines), lines
+    assert "unstable" in fatal[0] and " Hz" in fatal[0] and "12-mode design" in fatal[0]
+
+
+def test_simulate_runs_the_lqg_loop_and_refuses_the_unstable_one(config: Path, tmp_path: Path,
+                                                                capsys: pytest.CaptureFixture) -> None:
+    from piezoarm_ros.cli import main
+
+    assert main(["simulate", "--config", str(config), "--duration", "0.1"]) == 0
+    out = capsys.readouterr().out
+    assert "LQG (estimate)" in out and "spectral radius 0.99999" in out and "estimation error" in out
+    assert main(["simulate", "--config", str(lqg_config(tmp_path / "lqg12.yaml", 12)), "--duration", "0.1"]) == 3
+    err = capsys.readouterr().err.strip().splitlines()
+    assert len(err) == 1 and "unstable" in err[0]
