@@ -202,7 +202,12 @@ def test_bag_read_by_independent_readers(runs: dict[str, SimResult], model: Any,
     js = by_rosbags[f"{NS}/joint_states"]
     assert [list(m.name) for m in js[:1]] == [["shoulder", "elbow", "wrist"]]
     assert all(m.header.frame_id == "world" for m in js)
-    assert_close(np.array([list(m.position) + list(m.velocity) for m in js]), joints)
+    # positions: the encoder readings of `measurements` (sensors.encoders: truth + 1e-5 rad noise)
+    enc = np.array([list(m.data)[:3] for m in by_rosbags[f"{NS}/measurements"]])
+    assert by_rosbags[f"{NS}/measurements"][0].layout.dim[0].label.startswith("encoder shoulder [rad],")
+    assert np.array_equal(np.array([list(m.position) for m in js]), enc)
+    assert np.abs(enc - joints[:, :3]).max() < 1e-4
+    assert_close(np.array([list(m.velocity) for m in js]), joints[:, 3:])
     assert_close(np.array([list(m.effort) for m in js]), kj * (joints[:, :3] - offj[:3]))
     stamps = [m.header.stamp.sec * 10**9 + m.header.stamp.nanosec for m in js]
     assert stamps == [k * 1_000_000 for k in range(STEPS + 1)]

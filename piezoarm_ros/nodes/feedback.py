@@ -46,9 +46,10 @@ class StateFeedback:
     def __init__(self, model: Model, design: LqrDesign) -> None:
         self.design = design
         self.input_label, self.input_size = STATE_LABEL, model.n_states
-        self._neg_k = aligned(-design.K_full)
-        self._lims = design.full_limits
-        self._xbuf = aligned_empty(model.n_states)
+        self._neg_k = aligned(-design.K)  # the enabled inputs' rows (the product of the patches-only loop)
+        self._lims = np.asarray(design.limits, dtype=float)
+        self._cols = np.asarray(design.input_columns, dtype=int)
+        self._xbuf, self._ubuf = aligned_empty(model.n_states), aligned_empty(len(self._cols))
         self.u, self._zero = _full_vector(design)
         self.estimate_wire: ArrayWire | None = None
 
@@ -57,8 +58,9 @@ class StateFeedback:
         if not enabled:
             return self._zero
         np.copyto(self._xbuf, x)
-        np.matmul(self._neg_k, self._xbuf, out=self.u)
-        np.clip(self.u, -self._lims, self._lims, out=self.u)
+        np.matmul(self._neg_k, self._xbuf, out=self._ubuf)
+        np.clip(self._ubuf, -self._lims, self._lims, out=self._ubuf)
+        self.u[self._cols] = self._ubuf
         return self.u
 
     def describe(self) -> str:
