@@ -23,7 +23,7 @@ import numpy as np
 from ..bag import BagReader
 from ..core.config import Config
 from ..core.model import Model, build_model
-from ..errors import BagError, ConfigError
+from ..errors import BagError
 from ..protocol import ARRAY_TYPE, ESTIMATE_TOPIC, STATE_TOPIC, step_of
 
 
@@ -134,7 +134,7 @@ def estimation_text(err: dict[str, Any]) -> str:
 
 def plot_estimate(runs: list[EstimatedRun], path: str) -> None:
     """True against estimated end-effector displacement (X and Y, m) over time, one pair per run."""
-    from .plots import _figure
+    from .plots import _figure, save_figure
 
     plt = _figure()
     fig, axes = plt.subplots(2, 1, figsize=(11, 7), sharex=True)
@@ -150,12 +150,7 @@ def plot_estimate(runs: list[EstimatedRun], path: str) -> None:
     axes[1].set_xlabel("time [s]")
     fig.suptitle("End-effector: true (plant state) and estimated (controller's Kalman estimate)")
     fig.tight_layout()
-    try:
-        fig.savefig(path, dpi=100)
-    except (OSError, ValueError) as exc:
-        raise ConfigError(f"{path}: cannot write the figure ({exc})") from None
-    finally:
-        plt.close(fig)
+    save_figure(plt, fig, path)
 
 
 def estimated_runs(bags: list[str], cfg: Config, namespace: str | None = None) -> list[EstimatedRun]:

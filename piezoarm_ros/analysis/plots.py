@@ -125,10 +125,15 @@ def plot_response(runs, path: str, window: tuple[float, float] | None = None,
                      np.asarray(line.get_ydata(orig=True), dtype=float))
                     for line in ax.get_lines() if not line.get_label().startswith("_")]
              for name, ax in (("x", ax_x), ("y", ax_y), ("voltage", ax_v))}
+    save_figure(plt, fig, path)
+    return drawn
+
+
+def save_figure(plt, fig, path: str) -> None:
+    """Write ``fig`` to ``path`` and close it; :class:`ConfigError` if the file cannot be written."""
     try:
         fig.savefig(path, dpi=100)
     except (OSError, ValueError) as exc:
         raise ConfigError(f"{path}: cannot write the figure ({exc})") from None
     finally:
         plt.close(fig)
-    return drawn

@@ -18,7 +18,7 @@ import numpy as np
 
 from ..core.arm import link_mass
 from ..core.config import load_config, schema_text
-from ..core.lqg import LqgDesign, design_lqg, simulate_lqg
+from ..core.lqg import design_lqg, estimator_summary, simulate_lqg
 from ..core.lqr import check_sampled_loop, closed_loop_matrix, damping_ratios, design_lqr
 from ..errors import DesignError
 from ..core.model import Model, build_model
@@ -80,20 +80,8 @@ def cmd_modes(args: argparse.Namespace) -> int:
         print(f"\nmode shapes written to {args.plot}")
     if model.config.controller.feedback == "estimate":
         lqg = design_lqg(model, design_lqr(model))
-        print("\n" + lqg_text(lqg))
+        print("\n" + estimator_summary(lqg, 4))
     return 0
-
-
-def lqg_text(lqg: LqgDesign, count: int = 4) -> str:
-    """The LQG design in a few lines: sensors, design time, the estimator's slowest poles
-    (frequency and damping), the full plant's closed-loop spectral radius."""
-    poles = lqg.gain.poles[lqg.gain.poles.imag >= 0]
-    slow = poles[np.argsort(-np.abs(poles))[:count]]
-    s = np.log(slow.astype(complex)) / lqg.design_model.dt
-    return (f"LQG: Kalman filter on {lqg.design_model.n_modes} modes from {', '.join(dict.fromkeys(lqg.sensors.kinds))} "
-            f"({lqg.sensors.size} measurements), designed in {lqg.seconds * 1e3:.0f} ms; full-plant closed-loop "
-            f"spectral radius {lqg.radius:.9f}\nestimator's slowest poles: " + ", ".join(
-                f"|z| {abs(z):.7f} ({abs(p) / (2 * np.pi):.4g} Hz, zeta {-p.real / abs(p):.3g})" for z, p in zip(slow, s)))
 
 
 def cmd_simulate(args: argparse.Namespace) -> int:
@@ -119,7 +107,7 @@ def cmd_simulate(args: argparse.Namespace) -> int:
         runs.append(dataclasses.replace(summarize(out.run), label="LQG (estimate)"))
         nm = lqg.design_model.n_modes
         err = np.sqrt(np.mean((out.run.X @ lqg.design_model.filter.T - out.Z) ** 2, axis=0))[:nm]
-        lqg_lines = [lqg_text(lqg), "estimation error (RMS of true minus estimated eta, kg^0.5 m) of the first "
+        lqg_lines = [estimator_summary(lqg, 4), "estimation error (RMS of true minus estimated eta, kg^0.5 m) of the first "
                      "modes: " + ", ".join(f"{f:.4g} Hz: {e:.3e}" for f, e in
                                             list(zip(lqg.design_model.frequencies_hz, err))[:6])]
     if args.continuous:

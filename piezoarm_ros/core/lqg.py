@@ -135,3 +135,17 @@ def simulate_lqg(model: Model, lqg: LqgDesign, x0: np.ndarray | None = None,
         u_prev = us[k]
     t = np.arange(n_steps + 1) * dt
     return LqgRun(finish_run(model, t, xs, us, "LQG"), ys, zs)
+
+
+def estimator_summary(lqg: LqgDesign, count: int = 2) -> str:
+    """The LQG design in one line, as the controller logs it and ``piezoarm modes``/``simulate``
+    print it: the sensors, the design time, the estimator's ``count`` slowest poles (``|z|``,
+    frequency and damping ratio of ``s = ln z / Δt``) and the full plant's closed-loop spectral radius."""
+    poles = lqg.gain.poles[lqg.gain.poles.imag >= 0]
+    slow = poles[np.argsort(-np.abs(poles))[:count]]
+    s = np.log(slow.astype(complex)) / lqg.design_model.dt
+    return (f"LQG: Kalman filter on {lqg.design_model.n_modes} modes from {', '.join(dict.fromkeys(lqg.sensors.kinds))} "
+            f"({lqg.sensors.size} measurements), designed in {lqg.seconds * 1e3:.0f} ms; estimator's slowest poles "
+            + ", ".join(f"|z| {abs(z):.7f} ({abs(p) / (2 * np.pi):.4g} Hz, zeta {-p.real / abs(p):.3g})"
+                        for z, p in zip(slow, s))
+            + f"; full-plant closed-loop spectral radius {lqg.radius:.9f}")

@@ -23,7 +23,7 @@ from __future__ import annotations
 
 import numpy as np
 
-from ..core.lqg import LqgDesign, design_lqg
+from ..core.lqg import LqgDesign, design_lqg, estimator_summary
 from ..core.lqr import LqrDesign
 from ..core.model import Model
 from ..protocol import ESTIMATE_TOPIC, MEASUREMENTS_TOPIC, STATE_LABEL, STATE_TOPIC, estimate_label, measurement_label
@@ -135,16 +135,7 @@ class EstimateFeedback:
     def describe(self) -> str:
         """Design time, the estimator's slowest poles (as frequency and damping) and the radius
         of the full plant's closed loop with this controller."""
-        lqg = self.lqg
-        poles = lqg.gain.poles[lqg.gain.poles.imag >= 0]
-        slowest = poles[np.argsort(-np.abs(poles))[:2]]
-        s = np.log(slowest.astype(complex)) / lqg.design_model.dt
-        slow = ", ".join(f"|z| {abs(z):.7f} ({abs(p) / (2 * np.pi):.4g} Hz, zeta {-p.real / abs(p):.3g})"
-                         for z, p in zip(slowest, s))
-        return (f"feedback estimate (LQG: Kalman filter on {lqg.design_model.n_modes} modes from "
-                f"{', '.join(dict.fromkeys(lqg.sensors.kinds))} on `measurements`, {lqg.sensors.size} entries), "
-                f"designed in {lqg.seconds * 1e3:.0f} ms; estimator's slowest poles {slow}; full-plant "
-                f"closed-loop spectral radius {lqg.radius:.9f}")
+        return f"feedback estimate on `measurements`; {estimator_summary(self.lqg)}"
 
 
 def make_feedback(model: Model, design: LqrDesign) -> StateFeedback | EstimateFeedback:
