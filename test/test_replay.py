@@ -204,7 +204,8 @@ def test_rate_1_every_message_in_order_byte_identical_with_a_monotonic_clock(
 
     expected = payloads(recorded)
     classes = {TIP: Float64MultiArray, VOLTS: Float64MultiArray, f"{NS}/state": Float64MultiArray,
-               f"{NS}/joint_states": JointState, "/diagnostics": DiagnosticArray}
+               f"{NS}/measurements": Float64MultiArray, f"{NS}/joint_states": JointState,
+               "/diagnostics": DiagnosticArray}
     assert set(expected) == {*classes, "/clock"}
     # The bag holds the QoS the recorder saw offered: KEEP_LAST 10 (DDS discovery does not carry
     # the history). Replayed with it, a reader that stalls for 10 messages loses the oldest, as with
