@@ -189,3 +189,33 @@ def test_simulate_runs_the_lqg_loop_and_refuses_the_unstable_one(config: Path, t
     assert main(["simulate", "--config", str(lqg_config(tmp_path / "lqg12.yaml", 12)), "--duration", "0.1"]) == 3
     err = capsys.readouterr().err.strip().splitlines()
     assert len(err) == 1 and "unstable" in err[0]
+
+
+def test_estimate_feedback_is_the_core_estimator_and_predicts_over_a_missed_step(case: tuple[Any, Any]) -> None:
+    """The controller's LQG arithmetic against core.estimator.Estimator: in order it gives the
+    core loop's estimates and commands; a step it never saw (realtime keeps only the newest
+    measurement) is predicted with the command held over it; control off keeps estimating."""
+    from piezoarm_ros.core.estimator import Estimator
+    from piezoarm_ros.nodes.feedback import EstimateFeedback
+
+    model, lqg = case
+    core = simulate_lqg(model, lqg, duration=0.05)
+    cols = lqg.regulator.input_columns
+    fb = EstimateFeedback(model, lqg.regulator, lqg)
+    for k in range(11):
+        u = fb.command(k, core.Y[k], True)
+        assert_close(fb.estimate[None].copy(), core.Z[k][None], rtol=1e-12)
+        assert_close(u[None].copy(), core.run.commands[k][None], rtol=1e-12)
+    ref = Estimator(lqg.design_model, lqg.C, lqg.D, lqg.gain)
+    u_prev = np.zeros(len(cols))
+    for k in range(11):
+        ref.correct(core.Y[k] - lqg.sensors.offset, u_prev)
+        u_prev = lqg.command(ref.posterior)
+        ref.predict(u_prev)
+    ref.posterior = ref.prior.copy()  # step 11 unseen: its prior stands, the command is held
+    ref.predict(u_prev)
+    z12 = ref.correct(core.Y[12] - lqg.sensors.offset, u_prev)
+    fb.command(12, core.Y[12], True)
+    assert_close(fb.estimate[None].copy(), z12[None], rtol=1e-12)
+    assert not np.any(fb.command(13, core.Y[13], False))  # control off: zeros, the filter runs on
+    np.testing.assert_allclose(fb.prior, lqg.design_model.Phi @ fb.estimate, rtol=1e-12, atol=1e-15)
