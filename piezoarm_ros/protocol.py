@@ -5,7 +5,8 @@ and ``/diagnostics``.
 
 The step tag
 ------------
-Every ``Float64MultiArray`` on ``state``, ``tip_state``, ``piezo_voltages`` and ``joint_torques`` has two layout
+Every ``Float64MultiArray`` on ``state``, ``tip_state``, ``measurements``, ``state_estimate``,
+``piezo_voltages`` and ``joint_torques`` has two layout
 dimensions: ``dim[0]`` describes ``data`` (its label names the fields, ``size = stride = len``),
 ``dim[1] = (label="step=K", size=1, stride=1)`` tags the message with the simulation step ``K``
 (time ``t = K dt``) it belongs to; the layout stays a valid ``len x 1`` array for generic
@@ -30,6 +31,8 @@ TORQUE_TOPIC = "joint_torques"
 APPLIED_TOPIC = "applied_voltages"
 APPLIED_TORQUE_TOPIC = "applied_torques"
 MARKER_TOPIC = "arm_markers"
+MEASUREMENTS_TOPIC = "measurements"
+ESTIMATE_TOPIC = "state_estimate"
 CLOCK_TOPIC = "/clock"
 DIAGNOSTICS_TOPIC = "/diagnostics"
 
@@ -44,6 +47,18 @@ MODES = ("lockstep", "realtime")
 MALFORMED = -1
 """The tag :meth:`~piezoarm_ros.ros.wire.ArrayWire.decode` gives a message whose layout or step
 label :func:`step_of` refuses (real tags are ``>= 0``)."""
+
+
+def measurement_label(labels: tuple[str, ...] | list[str]) -> str:
+    """The ``dim[0]`` label of ``measurements``: every entry's name (``SensorModel.labels``,
+    e.g. ``encoder shoulder [rad]``), comma-separated, in the order of ``data``."""
+    return ",".join(labels)
+
+
+def estimate_label(n_modes: int) -> str:
+    """The ``dim[0]`` label of ``state_estimate``: the modal coordinates ``ẑ = [η, η̇]`` of the
+    ``n_modes`` designed modes, ``eta_1..eta_N,etadot_1..etadot_N``."""
+    return ",".join([f"eta_{i}" for i in range(1, n_modes + 1)] + [f"etadot_{i}" for i in range(1, n_modes + 1)])
 
 
 def format_step(step: int | None) -> str:

@@ -140,12 +140,12 @@ def plot_response(runs, path: str, window: tuple[float, float] | None = None,
                      np.asarray(line.get_ydata(orig=True), dtype=float))
                     for line in ax.get_lines() if not line.get_label().startswith("_")]
              for name, ax in (("x", ax_x), ("y", ax_y), ("voltage", ax_v)) + ((("torque", axes[3]),) if with_torques else ())}
-    _save(plt, fig, path, 100)
+    save_figure(plt, fig, path)
     return drawn
 
 
-def _save(plt, fig, path: str, dpi: int) -> None:
-    """Write the figure and close it; :class:`ConfigError` when the file cannot be written."""
+def save_figure(plt, fig, path: str, dpi: int = 100) -> None:
+    """Write ``fig`` to ``path`` and close it; :class:`ConfigError` if the file cannot be written."""
     try:
         fig.savefig(path, dpi=dpi)
     except (OSError, ValueError) as exc:
@@ -212,4 +212,4 @@ def plot_suppression(curves: list[dict], path: str, title: str) -> None:
     ax_t.set_xlabel("time [s]")
     fig.suptitle(title)
     fig.tight_layout()
-    _save(plt, fig, path, 80)
+    save_figure(plt, fig, path, 80)

@@ -54,6 +54,7 @@ from typing import IO, Any
 from ..analysis.runs import run_summary
 from ..bag import BagReader
 from ..core.config import Config, load_config
+from ..core.lqg import design_lqg
 from ..core.lqr import design_lqr
 from ..core.model import build_model
 from ..core.runlimits import check_loop_dt, check_steps
@@ -152,7 +153,9 @@ def run_sim(
     cfg = load_config(config)
     model = build_model(cfg)
     if control and check_design:
-        design_lqr(model)
+        regulator = design_lqr(model)
+        if cfg.controller.feedback == "estimate":
+            design_lqg(model, regulator)  # a spillover-unstable or unobservable LQG design fails here
     duration = cfg.simulation.duration_s if duration_s is None else float(duration_s)
     check_steps(duration, cfg.simulation.dt_s, "--duration" if duration_s is not None else "simulation.duration_s")
     check_loop_dt(cfg)

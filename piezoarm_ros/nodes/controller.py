@@ -1,34 +1,34 @@
-"""``controller``: the LQR state feedback ``u = clip(-K X, ±limits)`` (Eq. 7) over the enabled ``actuators``.
+"""``controller``: the LQR state feedback ``u = clip(-K X, ±voltage_limit_v)`` (Eq. 7).
 
 Builds the same model as the plant from the same configuration, designs the gain at start-up
 (:func:`piezoarm_ros.core.lqr.design_lqr`; the design time and the closed-loop frequency and
 damping ratio of the first modes are logged), subscribes to ``state`` and answers every state
 with one ``piezo_voltages`` command (V, one per patch in the order of ``piezo.elements``,
-``dim[0]`` labelled with the patch names; zeros when the patches are disabled) and, when a
-joint motor is enabled, one ``joint_torques`` command (N·m, ``[tau_s, tau_e]``, a disabled
-motor's entry 0), each carrying the state's step tag. The arithmetic is that of
-:func:`piezoarm_ros.core.simulate.simulate_sampled` (``-K_full @ x`` over the full command
-vector, then ``np.clip`` to each input's limit), so a lockstep run reproduces the core to
-rounding. The design time and the chosen input weights (``auto``) are logged.
+``dim[0]`` labelled with the patch names) and, when ``actuators`` enables a motor, one
+``joint_torques`` command (``[tau_s, tau_e]``, N·m), each carrying the state's step tag. The arithmetic is that
+of :func:`piezoarm_ros.core.simulate.simulate_sampled` (``-K @ x``, then ``np.clip``), so a
+lockstep run reproduces the core to rounding.
 
 ``control_enabled`` (may be changed while running, e.g. ``ros2 param set``) false answers
 zeros: the uncontrolled baseline on the same stack. A state of the wrong length or with
 NaN/infinity is rejected (counted, rate-limited warning) and not answered.
 
+With ``controller.feedback: estimate`` (LQG, :mod:`.feedback`) it subscribes to ``measurements``
+instead of ``state``, runs the Kalman filter of :func:`piezoarm_ros.core.lqg.design_lqg` (designed
+at start-up; the design time, the estimator's slowest poles and the full plant's closed-loop
+spectral radius are logged; a spillover-unstable or unobservable design is refused with one
+line and exit code 3) and publishes its estimate ``ẑ_{k|k}`` on ``state_estimate`` (modal
+coordinates ``eta_1..eta_N, etadot_1..etadot_N``, tagged with the measurement's step) before the
+command answering it.
+
 In ``lockstep`` mode the controller reads every state (KEEP_ALL); in ``realtime`` it keeps only
 the newest one (KEEP_LAST 1), so it never works on stale states.
-
-Lockstep runs are in simulated time (the launcher sets ``use_sim_time``): the one
-``/diagnostics`` message, at the stop, is stamped with the time of the last state answered
-(its step tag times ``dt``), so the bag stays deterministic (:mod:`piezoarm_ros.ros.simtime`);
-realtime publishes every ``diagnostics_period_s`` (wall).
 """
 from __future__ import annotations
 
 from dataclasses import dataclass
 from typing import Any
 
-import numpy as np
 from builtin_interfaces.msg import Time
 from diagnostic_msgs.msg import DiagnosticArray, DiagnosticStatus
 from rcl_interfaces.msg import SetParametersResult
@@ -37,13 +37,13 @@ from std_msgs.msg import Float64MultiArray
 
 from ..core.lqr import damping_ratios, design_lqr
 from ..core.model import TORQUE_NAMES
-from ..protocol import DIAGNOSTICS_TOPIC, DIAGNOSTICS_TYPE, MODES, STATE_LABEL, STATE_TOPIC, TORQUE_TOPIC, VOLTAGE_TOPIC
+from ..protocol import DIAGNOSTICS_TOPIC, DIAGNOSTICS_TYPE, MODES, TORQUE_TOPIC, VOLTAGE_TOPIC
 from ..ros.diagnostics import FaultCounter, diagnostic_status
 from ..ros.params import load_model, param
 from ..ros.qos import DIAGNOSTICS_QOS, stream_qos
 from ..ros.spin import PiezoNode, run_node
-from ..ros.wire import (ArrayWire, aligned, aligned_empty, as_doubles, decode_checked, float_array, set_step, stamp,
-                        zero_padded)
+from ..ros.wire import ArrayWire, as_doubles, decode_checked, float_array, set_step, stamp, zero_padded
+from .feedback import make_feedback
 
 
 @dataclass(frozen=True)
@@ -69,30 +69,26 @@ class Controller(PiezoNode):
         p = self.params
         cfg, model = load_model(p.config)
         self.design = design = design_lqr(model)
+        self.feedback = feedback = make_feedback(model, design)  # u = [e; tau_s, tau_e] from state or estimate
         self.control_enabled = p.control_enabled
-        # operands in 64-byte-aligned buffers: identical bytes on every run (common.aligned_empty)
-        self._neg_k = aligned(-design.K)  # over the enabled inputs, placed into the full command vector
         self._lim = design.voltage_limit
-        self._lims = design.limits
-        self._cols = design.input_columns
-        self._n = model.n_states
         self._m = m = model.n_patches
-        self._xbuf, self._kbuf = aligned_empty(model.n_states), aligned_empty(design.K.shape[0])
-        self._ubuf = np.zeros(design.n_inputs)  # [e; tau_s, tau_e], the disabled inputs held at 0
-        self._zero = np.zeros(design.n_inputs)
-        self._torques = bool(np.any(design.input_columns >= m))
+        self._torques = bool((design.input_columns >= m).any())
         self.answered = 0
         self.faults = FaultCounter(self.get_logger())
         self._label = ",".join(model.ss.input_names)
-        # states come in and commands go out as CDR bytes of fixed layouts (common.ArrayWire)
-        self._wire_state = ArrayWire(STATE_LABEL, model.n_states)
-        self._wire_cmd = ArrayWire(self._label, model.n_patches)
+        # inputs come in and commands go out as CDR bytes of fixed layouts (ros.wire.ArrayWire)
+        self._wire_state = ArrayWire(feedback.input_label, feedback.input_size)
+        self._wire_cmd = ArrayWire(self._label, m)
+        self._wire_torque = ArrayWire(",".join(TORQUE_NAMES), len(TORQUE_NAMES))
         self._pub = self.create_publisher(Float64MultiArray, VOLTAGE_TOPIC, stream_qos(p.mode, depth=p.qos_depth))
         self._pub_torque = (self.create_publisher(Float64MultiArray, TORQUE_TOPIC, stream_qos(p.mode, depth=p.qos_depth))
                             if self._torques else None)
-        self._wire_torque = ArrayWire(",".join(TORQUE_NAMES), len(TORQUE_NAMES))
+        self._pub_est = (self.create_publisher(Float64MultiArray, feedback.estimate_topic,
+                                               stream_qos(p.mode, depth=p.qos_depth))
+                         if feedback.estimate_topic is not None else None)
         self._sub = self.create_direct_subscription(
-            Float64MultiArray, STATE_TOPIC, self._on_state,
+            Float64MultiArray, feedback.input_topic, self._on_state,
             stream_qos(p.mode, depth=p.qos_depth, subscriber_newest=p.mode == "realtime"))
         self._pub_diag = self.create_publisher(DiagnosticArray, DIAGNOSTICS_TOPIC, DIAGNOSTICS_QOS)
         self._dt_ns = int(round(cfg.simulation.dt_s * 1e9))
@@ -107,7 +103,7 @@ class Controller(PiezoNode):
             f"{cfg.controller.modes} modes, inputs {', '.join(design.input_names)}, limits "
             f"{', '.join(f'{v:g}' for v in design.limits)} V or N m, input weights {cfg.controller.input_weight} "
             + ", ".join(f"{k} {v:.4g}" for k, v in design.input_weights.items()) + f"); closed loop: {modes}; "
-            f"control {'on' if self.control_enabled else 'OFF (zero volts)'}, mode {p.mode}")
+            f"control {'on' if self.control_enabled else 'OFF (zero volts)'}, mode {p.mode}; {feedback.describe()}")
 
     def _on_parameters(self, params: list[Parameter]) -> SetParametersResult:
         for prm in params:
@@ -119,20 +115,17 @@ class Controller(PiezoNode):
         return SetParametersResult(successful=True)
 
     def _on_state(self, data: bytes) -> None:
-        """Answer one serialized state with ``clip(-K x)`` (zeros when control is off)."""
-        checked = decode_checked(self._wire_state, data, self.faults, "state (not answered)")
+        """Answer one serialized input (state or measurements) with the feedback's full command
+        vector ``u = [e; tau_s, tau_e]`` (zeros when control is off): ``u[:m]`` on
+        ``piezo_voltages``, ``u[m:]`` on ``joint_torques`` when a motor is enabled."""
+        checked = decode_checked(self._wire_state, data, self.faults, f"{self.feedback.input_topic} (not answered)")
         if checked is None:
             return
         tag, x = checked
-        if self.control_enabled:
-            np.copyto(self._xbuf, x)
-            ku = np.matmul(self._neg_k, self._xbuf, out=self._kbuf)
-            np.clip(ku, -self._lims, self._lims, out=ku)
-            u = self._ubuf
-            u[self._cols] = ku
-        else:
-            u = self._zero
+        u = self.feedback.command(tag, x, self.control_enabled)
         m = self._m
+        if self._pub_est is not None and tag is not None:
+            self.publish_waiting(self._pub_est, self.feedback.estimate_wire.encode(tag, self.feedback.estimate))
         if tag is not None:
             self._last_step = tag
             self.publish_waiting(self._pub, self._wire_cmd.encode(tag, u[:m]))
