@@ -26,6 +26,8 @@ def register(sub: argparse._SubParsersAction) -> None:
     p.add_argument("--baseline", help="bag of an earlier run (e.g. --control off): print the ratios to it")
     p.add_argument("--param", action="append", default=[], metavar="NODE.NAME=VALUE",
                    help="extra node parameter, e.g. plant.clock_every=10 (repeatable)")
+    p.add_argument("--compose", action="store_true",
+                   help="run the three nodes in one process on one executor (same topics and bag; faster lockstep)")
     p.add_argument("--quiet", action="store_true", help="do not forward the nodes' output")
     p.set_defaults(func=cmd_sim)
 
@@ -44,7 +46,7 @@ def cmd_sim(args: argparse.Namespace) -> int:
     result = run_sim(
         args.config, args.out, duration_s=args.duration, mode=args.mode, control=args.control == "on",
         domain_id=args.domain_id, baseline=args.baseline, params=_parse_params(args.param),
-        log=None if args.quiet else sys.stderr,
+        log=None if args.quiet else sys.stderr, compose=args.compose,
     )
     counts = ", ".join(f"{t} {n}" for t, n in sorted(result.counts.items()))
     print(f"bag: {result.out} (domain {result.domain_id}, {result.wall_s:.1f} s wall): {counts}")

@@ -20,7 +20,8 @@ from ..nodes import READY_FILE_ENV
 from ..protocol import DEFAULT_NAMESPACE as NAMESPACE
 from ..ros.libc import parent_death_signal
 
-STOP_TIMEOUTS_S = {"plant": (5.0, 3.0), "controller": (5.0, 3.0), "recorder": (30.0, 10.0)}
+STOP_TIMEOUTS_S = {"plant": (5.0, 3.0), "controller": (5.0, 3.0), "recorder": (30.0, 10.0),
+                  "composed": (30.0, 10.0)}
 """Per node: seconds to wait after SIGINT, then after SIGTERM, before SIGKILL."""
 TAIL_LINES = 30
 

@@ -84,7 +84,7 @@ def run_sim(
     config: str | os.PathLike[str], out: str | os.PathLike[str], *, duration_s: float | None = None,
     mode: str = "lockstep", control: bool = True, domain_id: int | None = None,
     baseline: str | os.PathLike[str] | None = None, params: dict[str, dict[str, Any]] | None = None,
-    log: IO[str] | None = sys.stderr, timeout_s: float | None = None,
+    log: IO[str] | None = sys.stderr, timeout_s: float | None = None, compose: bool = False,
 ) -> SimResult:
     """Run plant, controller and recorder as three processes and record the run into ``out``.
 
@@ -113,6 +113,9 @@ def run_sim(
         Where the nodes' output goes (prefixed with their names); None drops it.
     timeout_s
         Wall-time limit of the run (None: none; the plant's own timeouts still apply).
+    compose
+        Run the three nodes in one process on one executor (:mod:`piezoarm_ros.launch.compose`)
+        instead of three processes: same topics and bag, a faster lockstep loop.
 
     Raises
     ------
@@ -149,6 +152,11 @@ def run_sim(
         node_params[node].update(extra)
     params_file = nodes_params_file()
     t0 = time.monotonic()
+    if compose:  # one process for the three nodes (launch.compose)
+        from .compose import run_container
+
+        domain, codes = run_container(node_params, params_file, out_dir, domain_id, log, timeout_s)
+        return sim_result(out_dir, cfg, control, baseline, domain, codes, time.monotonic() - t0)
     # SIGINT and SIGTERM to the launcher raise KeyboardInterrupt: it owns its children and must stop them
     with DomainLease(domain_id) as lease, stop_signals(StopRequest(interrupt=True)), \
             tempfile.TemporaryDirectory(prefix="piezoarm-run-") as run_dir:
@@ -178,13 +186,18 @@ def run_sim(
                 failure = NodeFailure(f"{failure}; the bag is incomplete: `piezoarm bag recover {out_dir}` "
                                       "completes it up to the recorder's last flush")
             raise failure
-    wall = time.monotonic() - t0
+    return sim_result(out_dir, cfg, control, baseline, lease.domain_id, codes, time.monotonic() - t0)
+
+
+def sim_result(out_dir: Path, cfg: Config, control: bool, baseline: str | os.PathLike[str] | None,
+               domain_id: int, codes: dict[str, int], wall: float) -> SimResult:
+    """The :class:`SimResult` of a finished run: the counts and the summary read back from the bag."""
     with BagReader(out_dir) as reader:
         counts = {t: i.message_count for t, i in reader.topics.items()}
     summary = bag_summary(out_dir, "controlled" if control else "uncontrolled", cfg)
     base = bag_summary(baseline, f"baseline {Path(baseline).name}"[:22], cfg) if baseline is not None else None
     table = summary_table([base, summary] if base else [summary], baseline=base)
-    return SimResult(out_dir, lease.domain_id, codes, counts, summary, base, wall, table)
+    return SimResult(out_dir, domain_id, codes, counts, summary, base, wall, table)
 
 
 def _stop_in_order(procs: dict[str, NodeProcess]) -> dict[str, int]:

@@ -81,6 +81,7 @@ class Recorder(PiezoNode):
         self._prefix = ns + "/"
         self._batch: list[tuple[int, str, bytes, int]] = []  # (received ns, topic, data, sent ns)
         self._trim_due = time.monotonic() + p.trim_period_s
+        self.batch_period_s = p.batch_period_s
         self.create_timer(p.scan_period_s, self._scan)
         self._scan()
         what = ", ".join(self._wanted) if self._wanted else f"every topic under {self._prefix}, /clock, /diagnostics"
@@ -149,6 +150,10 @@ class Recorder(PiezoNode):
         else:
             self.inputs.wait(0.05)
         self.inputs.dispatch()
+        self.on_inputs_taken()
+
+    def on_inputs_taken(self) -> None:
+        """Write what was taken; every ``trim_period_s`` hand the freed heap pages back."""
         self._write_batch()
         if self.params.trim_period_s > 0 and time.monotonic() >= self._trim_due:
             self._trim_due = time.monotonic() + self.params.trim_period_s

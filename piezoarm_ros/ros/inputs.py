@@ -144,6 +144,10 @@ class DirectInputs:
     def __bool__(self) -> bool:
         return bool(self._subs)
 
+    @property
+    def subscriptions(self) -> tuple[DirectSubscription, ...]:
+        return tuple(self._subs)
+
     def bind(self, executor: Any) -> None:
         """The executor that delivers the public path's messages (the node's own)."""
         self._executor = executor

@@ -52,6 +52,10 @@ class PiezoNode(Node):
     """How often the spin loop lets the executor run (timers, parameter services) while the node
     waits on its direct inputs (s)."""
 
+    batch_period_s: float = 0.0
+    """In a composed process (:mod:`piezoarm_ros.ros.compose`): take this node's inputs every this
+    much wall time, in one batch, then call :meth:`on_inputs_taken` (s; 0 = as they arrive)."""
+
     Params: type | None = None
     """The node's parameter dataclass (:func:`~piezoarm_ros.ros.params.param` fields): declared,
     read and validated in ``__init__`` into :attr:`params`."""
@@ -81,6 +85,10 @@ class PiezoNode(Node):
 
     def on_deadline(self) -> None:
         """Called by the spin loop as soon as :meth:`deadline` has passed."""
+
+    def on_inputs_taken(self) -> None:
+        """Called after a batch of this node's inputs was taken (a composed process, see
+        :attr:`batch_period_s`); the recorder writes the batch here."""
 
     def spin_pass(self, executor: Any) -> None:
         """One pass of the node's spin loop (default: :func:`spin_until_deadline`)."""
