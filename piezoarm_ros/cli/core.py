@@ -28,6 +28,8 @@ def register(sub: argparse._SubParsersAction) -> None:
     p.add_argument("-n", "--count", type=int, default=10, help="how many modes to list (default 10)")
     p.add_argument("--plot", metavar="FILE.png", help="draw the first mode shapes on the arm's geometry")
     p.add_argument("--plot-modes", type=int, default=4, help="how many mode shapes to draw (default 4)")
+    p.add_argument("--truncate", type=int, metavar="N", help="report what a modal plant of the first N modes leaves "
+                   "out (default: the configuration's plant section, when its model is modal)")
     p.set_defaults(func=cmd_modes)
 
     p = sub.add_parser("schema", help="print the configuration schema: every key, its range and meaning")
@@ -67,12 +69,39 @@ def cmd_modes(args: argparse.Namespace) -> int:
     print(f"\nfirst {count} natural frequencies:")
     for i in range(count):
         print(f"  mode {i + 1:3d}: {f[i]:14.6f} Hz")
+    if args.truncate is not None or model.config.plant.model == "modal":
+        print("\n" + truncation_text(model, args.truncate))
     if args.plot:
         from ..analysis.plots import plot_mode_shapes
 
         plot_mode_shapes(model, args.plot, args.plot_modes)
         print(f"\nmode shapes written to {args.plot}")
     return 0
+
+
+def truncation_text(model: Model, modes: int | None = None) -> str:
+    """The truncation report (:func:`~piezoarm_ros.core.modal_plant.truncation_report`) of the
+    first ``modes`` modes, default the configuration's ``plant`` section, as text."""
+    from ..core.modal_plant import truncation_report
+
+    p = model.config.plant
+    if modes is None:
+        rep = truncation_report(model, modes=p.modes or None, max_frequency_hz=p.max_frequency_hz or None)
+    else:
+        rep = truncation_report(model, modes=modes)
+    dropped = f"first dropped {rep.lowest_dropped_hz:.6g} Hz" if rep.lowest_dropped_hz is not None else "none dropped"
+    lines = [f"modal plant: {rep.modes} of {model.modes.omega.size} modes (up to {rep.highest_retained_hz:.6g} Hz; "
+             f"{dropped})",
+             "static residual flexibility left out (tip x, y per unit input: full, left out, ratio, share of the "
+             "static work):"]
+    for r in rep.static:
+        lines.append(f"  {r.input_name:>12}: ({r.full[0]:+.4e}, {r.full[1]:+.4e}) m  left out ({r.residual[0]:+.3e}, "
+                     f"{r.residual[1]:+.3e}) m  {r.relative:.3e}  {r.compliance_fraction:.3e}")
+    lines.append("uncontrolled tip response against the full model (every mode):")
+    for r in rep.responses:
+        lines.append(f"  {r.case:>12}: {r.duration_s:g} s, RMS tip displacement {r.rms_full:.4g} m, difference "
+                     f"RMS {r.rms_difference:.3g} m, max {r.max_difference:.3g} m ({r.relative:.2e} of the RMS)")
+    return "\n".join(lines)
 
 
 def cmd_simulate(args: argparse.Namespace) -> int:

@@ -147,6 +147,19 @@ class SimulationConfig:
     duration_s: float = _f("simulated time", 20.0, lo=0.0, hi=1.0e5, lo_open=True)
 
 
+PLANT_MODELS = ("full", "modal")
+
+
+@dataclass(frozen=True, kw_only=True)
+class PlantConfig:
+    model: str = _f("full: the whole FE model stepped exactly (Eq. 8, zero-order hold); modal: the lowest modes, "
+                    "each by its exact 2x2 propagator, the outputs rebuilt from them (core.modal_plant; for fine "
+                    "meshes)", "full", choices=PLANT_MODELS)
+    modes: int = _f("modal: how many of the lowest modes to step (0: not given; give this or max_frequency_hz)",
+                    0, lo=0, hi=100000)
+    max_frequency_hz: float = _f("modal: step every mode up to this frequency (Hz; 0: not given)", 0.0, lo=0.0)
+
+
 @dataclass(frozen=True, kw_only=True)
 class Config:
     arm: ArmConfig = _f("geometry")
@@ -158,6 +171,7 @@ class Config:
     controller: ControllerConfig = _f("the LQR controller (Eq. 7)")
     simulation: SimulationConfig = _f("the simulated run")
     damping: DampingConfig = _f("structural damping", DampingConfig())
+    plant: PlantConfig = _f("the model the plant node steps", PlantConfig())
     source: str = field(default="<memory>", compare=False, metadata={"internal": True})
 
 
@@ -178,6 +192,13 @@ def _cross_check(cfg: Config) -> None:
         raise ConfigError("actuators: none enabled (allowed: enable patches, shoulder or elbow)")
     if cfg.damping.kind == "rayleigh" and cfg.damping.alpha_per_s == 0 and cfg.damping.beta_s == 0:
         raise ConfigError("damping: kind rayleigh with alpha_per_s = beta_s = 0 (allowed: set one of them > 0, or kind none)")
+    plant = cfg.plant
+    given = [key for key in ("modes", "max_frequency_hz") if getattr(plant, key) > 0]
+    if plant.model == "modal" and len(given) != 1:
+        raise ConfigError(f"plant: model modal with {' and '.join(given) or 'neither modes nor max_frequency_hz'} "
+                          "(allowed: exactly one of modes, max_frequency_hz)")
+    if plant.model == "full" and given:
+        raise ConfigError(f"plant.{given[0]}: set with model full (allowed: only with model modal)")
     if cfg.damping.kind == "modal" and cfg.damping.zeta == 0:
         raise ConfigError("damping.zeta: 0 with kind modal (allowed: zeta > 0, or kind none)")
 

@@ -129,6 +129,16 @@ class ModalPlant:
         dt = model.config.simulation.dt_s if dt is None else dt
         return cls(model, dt, retained_count(model, modes, max_frequency_hz), with_torques)
 
+    @classmethod
+    def configured(cls, model: Model, dt: float | None = None, with_torques: bool = True) -> ModalPlant | None:
+        """The plant of the configuration's ``plant`` section: None for ``model: full``, else the
+        modes it asks for (``modes`` or ``max_frequency_hz``)."""
+        p = model.config.plant
+        if p.model != "modal":
+            return None
+        return cls.from_model(model, dt, modes=p.modes or None, max_frequency_hz=p.max_frequency_hz or None,
+                              with_torques=with_torques)
+
     def _fold(self, c: np.ndarray, n: int) -> np.ndarray:
         """Output rows on ``X = [q, q̇]`` rewritten on ``[η, η̇]``: ``[C_q Φ_N, C_v Φ_N]``."""
         return np.ascontiguousarray(np.hstack([c[:, :n] @ self.shapes, c[:, n:] @ self.shapes]))

@@ -51,6 +51,7 @@ from sensor_msgs.msg import JointState
 from std_msgs.msg import Float64MultiArray
 
 from ..core.arm import JOINT_NAMES
+from ..core.modal_plant import ModalPlant
 from . import PLANT_RUNNING, announce_ready
 from .commands import CommandGate
 from ..protocol import (
@@ -110,14 +111,22 @@ class Plant(PiezoNode):
         self.limit = cfg.actuators.patches.voltage_limit_v
         self.n_steps: int | None = int(round(p.duration_s / self.dt)) if p.duration_s > 0 else None
         self.timeout = p.command_timeout_s or DEFAULT_TIMEOUT_S[p.mode]
-        disc = model.discrete(self.dt)
-        # every matrix-vector operand in 64-byte-aligned buffers: identical bytes on every run
-        self._phi, self._gam = aligned(disc.Phi), aligned(disc.Gamma0)
+        self.modal = ModalPlant.configured(model, self.dt, with_torques=False)
+        """``plant.model: modal``: the retained modes stepped (``state`` stays ``X = [Φ η, Φ η̇]``); None: Φ, Γ0."""
+        if self.modal is None:
+            disc = model.discrete(self.dt)
+            # every matrix-vector operand in 64-byte-aligned buffers: identical bytes on every run
+            self._phi, self._gam = aligned(disc.Phi), aligned(disc.Gamma0)
         c_tip, self._tip_off = model.arm.tip_output()
         c_j, self._j_off, self._j_k = model.arm.joint_output()
         self._c_tip, self._c_j = aligned(c_tip), aligned(c_j)
         n, m = model.n_states, model.n_patches
         self.x = aligned(model.arm.initial_state())
+        if self.modal is not None:
+            self.modal.initial_from_physical(self.x)
+            self.modal.state(out=self.x)
+            self.get_logger().info(f"modal plant: {self.modal.count} of {model.modes.omega.size} modes (up to "
+                                   f"{self.modal.frequencies_hz[-1]:.4g} Hz)")
         self._ubuf, self._t1, self._t2 = aligned_empty(m), aligned_empty(n), aligned_empty(n)
         self._tip, self._jv = aligned_empty(6), aligned_empty(6)
         self.k = 0
@@ -251,6 +260,11 @@ class Plant(PiezoNode):
     def _advance(self, u: np.ndarray) -> None:
         """``X_{k+1} = Φ X_k + Γ0 u_k`` (the arithmetic of ``simulate_sampled``)."""
         np.copyto(self._ubuf, u)
+        if self.modal is not None:  # each retained mode by its own propagator, X rebuilt from them
+            self.modal.step(self._ubuf)
+            self.modal.state(out=self.x)
+            self.k += 1
+            return
         np.matmul(self._phi, self.x, out=self._t1)
         np.matmul(self._gam, self._ubuf, out=self._t2)
         np.add(self._t1, self._t2, out=self.x)
