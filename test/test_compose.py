@@ -1,0 +1,171 @@
+"""``piezoarm sim --compose`` (the three nodes in one process on one loop) and the modal plant in
+the stack (``plant: {model: modal, ...}``).
+
+The references are outside the code under test: the three-process run's bag (its payloads byte
+for byte), the full plant's bag read back by the bag reader, the controller's gain from
+``design_lqr``. No assertion depends on timing.
+"""
+from __future__ import annotations
+
+import re
+import signal
+import subprocess
+import sys
+import time
+from pathlib import Path
+from typing import Any
+
+import numpy as np
+import pytest
+import yaml
+from conftest import REPO, TESTBED
+
+from piezoarm_ros.bag import BagReader
+from piezoarm_ros.core.config import load_config
+from piezoarm_ros.core.lqr import design_lqr
+from piezoarm_ros.core.model import build_model
+from piezoarm_ros.errors import ConfigError
+
+pytest.importorskip("rclpy")
+
+from piezoarm_ros.launch.sim import SimResult, run_sim  # noqa: E402
+
+NS = "/piezoarm"
+DATA = (f"{NS}/state", f"{NS}/tip_state", f"{NS}/joint_states", f"{NS}/piezo_voltages", "/clock")
+DURATION = 0.5
+STEPS = 500
+
+
+def payloads(bag: Path) -> dict[str, list[bytes]]:
+    with BagReader(bag) as reader:
+        out: dict[str, list[bytes]] = {t: [] for t in reader.topics}
+        for msg in reader.messages():
+            out[msg.topic].append(msg.data)
+    return out
+
+
+def arrays(bag: Path, topic: str) -> np.ndarray:
+    with BagReader(bag) as reader:
+        return np.array([list(reader.decode(m).data) for m in reader.messages([topic])])
+
+
+def config_with(tmp_path: Path, name: str, **sections: Any) -> Path:
+    data = yaml.safe_load(TESTBED.read_text())
+    for key, value in sections.items():
+        data.setdefault(key, {}).update(value)
+    path = tmp_path / f"{name}.yaml"
+    path.write_text(yaml.safe_dump(data))
+    return path
+
+
+@pytest.fixture(scope="module")
+def runs(tmp_path_factory: pytest.TempPathFactory) -> dict[str, SimResult]:
+    """Lockstep runs of 0.5 s, one after the other: three processes, composed, composed with a
+    modal plant keeping every mode (38 at refine 1)."""
+    base = tmp_path_factory.mktemp("compose")
+    modal = config_with(base, "modal_all", plant={"model": "modal", "modes": 38})
+    return {
+        "processes": run_sim(TESTBED, base / "processes", duration_s=DURATION, log=None, timeout_s=150),
+        "composed": run_sim(TESTBED, base / "composed", duration_s=DURATION, log=None, timeout_s=150, compose=True),
+        "modal": run_sim(modal, base / "modal", duration_s=DURATION, log=None, timeout_s=150, compose=True),
+    }
+
+
+def test_composed_bag_equals_the_three_process_bag(runs: dict[str, SimResult]) -> None:
+    """Every data topic and /clock, every message, byte for byte. /diagnostics carries wall-clock
+    measurements (rates, run time), so only its presence and the published counts are compared."""
+    composed, processes = payloads(runs["composed"].out), payloads(runs["processes"].out)
+    assert set(composed) == set(processes)
+    for topic in DATA:
+        assert len(composed[topic]) == STEPS + 1, topic
+        assert composed[topic] == processes[topic], topic
+    assert runs["composed"].exit_codes == {"plant": 0, "controller": 0, "recorder": 0}
+    with BagReader(runs["composed"].out) as reader:
+        reported = {kv.key: kv.value for m in reader.messages(["/diagnostics"])
+                    for s in reader.decode(m).status if s.name.endswith("plant") for kv in s.values}
+    assert reported[f"published {NS}/state"] == str(STEPS + 1)
+
+
+def test_modal_plant_with_every_mode_equals_the_full_plant(runs: dict[str, SimResult]) -> None:
+    """States and tip states to 1e-9 of the topic's largest value; the commands differ by at most
+    what the gain makes of the state difference (``|ΔU| <= ‖K‖∞ max|ΔX|``)."""
+    modal, full = runs["modal"].out, runs["processes"].out
+    diffs = {}
+    for topic in (f"{NS}/state", f"{NS}/tip_state"):
+        a, b = arrays(modal, topic), arrays(full, topic)
+        assert a.shape == b.shape == (STEPS + 1, b.shape[1])
+        diffs[topic] = float(np.abs(a - b).max())
+        assert diffs[topic] <= 1e-9 * np.abs(b).max(), topic
+    k = design_lqr(build_model(load_config(TESTBED))).K
+    du = np.abs(arrays(modal, f"{NS}/piezo_voltages") - arrays(full, f"{NS}/piezo_voltages")).max()
+    assert du <= np.abs(k).sum(axis=1).max() * diffs[f"{NS}/state"] * 1.01 + 1e-12
+
+
+def test_modal_plant_of_50_modes_at_refine_20_starts_and_steps(tmp_path: Path) -> None:
+    cfg = config_with(tmp_path, "fine", arm={"refine": 20}, plant={"model": "modal", "modes": 50})
+    result = run_sim(cfg, tmp_path / "fine", duration_s=0.05, log=None, timeout_s=150, compose=True)
+    assert result.counts[f"{NS}/state"] == 51
+    x = arrays(result.out, f"{NS}/state")
+    assert x.shape == (51, build_model(load_config(cfg)).n_states)
+    assert np.isfinite(x).all() and np.abs(np.diff(x, axis=0)).max() > 0
+
+
+@pytest.mark.parametrize("plant, match", [
+    ({"model": "modal"}, r"plant: model modal with neither modes nor max_frequency_hz"),
+    ({"model": "modal", "modes": 5, "max_frequency_hz": 10.0}, r"plant: model modal with modes and max_frequency_hz"),
+    ({"model": "full", "modes": 5}, r"plant.modes: set with model full"),
+])
+def test_plant_section_takes_exactly_one_truncation(tmp_path: Path, plant: dict[str, Any], match: str) -> None:
+    with pytest.raises(ConfigError, match=match) as info:
+        load_config(config_with(tmp_path, "bad", plant=plant))
+    assert "\n" not in str(info.value)
+
+
+def test_modes_prints_the_truncation_report_of_a_modal_plant(tmp_path: Path) -> None:
+    cfg = config_with(tmp_path, "modal10", plant={"model": "modal", "max_frequency_hz": 40.0})
+    out = subprocess.run([sys.executable, "-m", "piezoarm_ros.cli", "modes", "--config", str(cfg), "-n", "11"],
+                         cwd=REPO, capture_output=True, text=True, timeout=120, check=True).stdout
+    freqs = [float(f) for f in re.findall(r"mode +\d+: +([\d.]+) Hz", out)]
+    kept = sum(f <= 40.0 for f in freqs)
+    assert re.search(rf"modal plant: {kept} of 38 modes .*first dropped {freqs[kept]:.6g} Hz", out), out
+    assert re.search(r"tau_s: .* left out", out) and re.search(r"paper_text: 20 s, RMS tip displacement", out)
+
+
+def test_composed_sim_stops_on_ctrl_c_with_a_finished_bag_and_exit_130(ros_env: dict[str, str], tmp_path: Path) -> None:
+    out = tmp_path / "interrupted"
+    proc = subprocess.Popen([sys.executable, "-m", "piezoarm_ros.cli", "sim", "--compose", "--config", str(TESTBED),
+                             "--duration", "60", "--mode", "realtime", "--out", str(out)], cwd=REPO, env=ros_env,
+                            stdin=subprocess.DEVNULL, stdout=subprocess.PIPE, stderr=subprocess.PIPE, text=True)
+    try:
+        assert proc.stderr is not None
+        for line in proc.stderr:
+            if "peers matched" in line:
+                break
+        time.sleep(1.0)
+        proc.send_signal(signal.SIGINT)
+        _, err = proc.communicate(timeout=60)
+    finally:
+        if proc.poll() is None:
+            proc.kill()
+    assert proc.returncode == 130
+    assert err.rstrip().endswith("piezoarm sim: interrupted")
+    for node in ("plant", "controller", "recorder"):  # stopped in this order, the recorder last
+        assert re.search(rf"^\[composed\] .*\[piezoarm\.{node}\]: stopping on SIGINT", err, re.MULTILINE), err
+    order = [m.group(1) for m in re.finditer(r"\[piezoarm\.(\w+)\]: stopping on SIGINT", err)]
+    assert order == ["plant", "controller", "recorder"]
+    printed = {m.group(1): int(m.group(2)) for m in re.finditer(r"\[composed\]\s+(/\S+): (\d+)", err)}
+    with BagReader(out) as reader:
+        assert not reader.truncated
+        assert {t: i.message_count for t, i in reader.topics.items()} == printed
+        assert printed[f"{NS}/state"] > 100
+
+
+def test_composed_command_line_names_each_node_once() -> None:
+    from piezoarm_ros.nodes.composed import split_sections
+
+    got = split_sections(["recorder", "--ros-args", "-p", "output:=x", "--", "plant", "--ros-args", "-r", "__ns:=/a", "--"])
+    assert got == [("recorder", ["--ros-args", "-p", "output:=x", "--"]), ("plant", ["--ros-args", "-r", "__ns:=/a", "--"])]
+    for bad, match in ((["bogus", "--"], "'bogus' is not a node"), (["plant", "--", "plant", "--"], "given twice"),
+                       ([], "no node given")):
+        with pytest.raises(ConfigError, match=match):
+            split_sections(bad)
