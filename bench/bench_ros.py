@@ -207,10 +207,13 @@ def last_status(bag: Path, suffix: str) -> dict[str, str]:
     return found
 
 
-def lockstep_rate(steps: int, work: Path, tag: str, params: dict[str, dict[str, Any]] | None = None) -> tuple[float, dict[str, int]]:
-    """Steps/s of a recorded lockstep run of ``steps`` steps; and the bag counts."""
+def lockstep_rate(steps: int, work: Path, tag: str, params: dict[str, dict[str, Any]] | None = None,
+                  compose: bool = False) -> tuple[float, dict[str, int]]:
+    """Steps/s of a recorded lockstep run of ``steps`` steps (``compose``: ``piezoarm sim --compose``);
+    and the bag counts."""
     out = work / f"lockstep_{tag}_{time.monotonic_ns()}"
-    result = run_sim(CONFIG, out, duration_s=steps * 1e-3, mode="lockstep", log=None, params=params, timeout_s=600)
+    result = run_sim(CONFIG, out, duration_s=steps * 1e-3, mode="lockstep", log=None, params=params, timeout_s=600,
+                     compose=compose)
     diag = last_status(out, "plant")
     return float(diag["steps_per_s"]), result.counts
 
@@ -237,10 +240,11 @@ def lockstep_rate_unrecorded(steps: int) -> float:
     return float(m.group(1))
 
 
-def realtime_run(seconds: float, work: Path) -> dict[str, Any]:
-    """A recorded realtime run: the plant's timing and the recorder's loss per topic."""
+def realtime_run(seconds: float, work: Path, config: Path = CONFIG, compose: bool = False) -> dict[str, Any]:
+    """A recorded realtime run of ``config``: the plant's timing and the recorder's loss per topic."""
     out = work / f"realtime_{time.monotonic_ns()}"
-    result = run_sim(CONFIG, out, duration_s=seconds, mode="realtime", log=None, timeout_s=seconds * 3 + 120)
+    result = run_sim(config, out, duration_s=seconds, mode="realtime", log=None, timeout_s=seconds * 3 + 300,
+                     compose=compose)
     plant = last_status(out, "plant")
     ctrl = last_status(out, "controller")
     n = int(round(seconds * 1000)) + 1

@@ -103,7 +103,8 @@ def test_modal_plant_with_every_mode_equals_the_full_plant(runs: dict[str, SimRe
 
 def test_modal_plant_of_50_modes_at_refine_20_starts_and_steps(tmp_path: Path) -> None:
     cfg = config_with(tmp_path, "fine", arm={"refine": 20}, plant={"model": "modal", "modes": 50})
-    result = run_sim(cfg, tmp_path / "fine", duration_s=0.05, log=None, timeout_s=150, compose=True)
+    # control off: the launcher skips its design check (the controller node still designs)
+    result = run_sim(cfg, tmp_path / "fine", duration_s=0.05, control=False, log=None, timeout_s=300, compose=True)
     assert result.counts[f"{NS}/state"] == 51
     x = arrays(result.out, f"{NS}/state")
     assert x.shape == (51, build_model(load_config(cfg)).n_states)

@@ -1,5 +1,6 @@
-"""``piezoarm sim``: plant, controller and recorder as three ROS 2 processes, one recorded run
-(:func:`~piezoarm_ros.launch.sim.run_sim`)."""
+"""``piezoarm sim``: plant, controller and recorder, one recorded run
+(:func:`~piezoarm_ros.launch.sim.run_sim`): in one process by default in lockstep (``--compose``),
+as three ROS 2 processes by default in realtime (``--processes``)."""
 from __future__ import annotations
 
 import argparse
@@ -26,8 +27,13 @@ def register(sub: argparse._SubParsersAction) -> None:
     p.add_argument("--baseline", help="bag of an earlier run (e.g. --control off): print the ratios to it")
     p.add_argument("--param", action="append", default=[], metavar="NODE.NAME=VALUE",
                    help="extra node parameter, e.g. plant.clock_every=10 (repeatable)")
-    p.add_argument("--compose", action="store_true",
-                   help="run the three nodes in one process on one executor (same topics and bag; faster lockstep)")
+    layout = p.add_mutually_exclusive_group()
+    layout.add_argument("--compose", action="store_true", default=None,
+                        help="the three nodes in one process on one executor: same topics and bag, a faster "
+                             "lockstep loop (default with --mode lockstep)")
+    layout.add_argument("--processes", dest="compose", action="store_false",
+                        help="the three nodes as three processes (default with --mode realtime: each node "
+                             "scheduled on its own, the recorder niced)")
     p.add_argument("--quiet", action="store_true", help="do not forward the nodes' output")
     p.set_defaults(func=cmd_sim)
 
@@ -46,7 +52,8 @@ def cmd_sim(args: argparse.Namespace) -> int:
     result = run_sim(
         args.config, args.out, duration_s=args.duration, mode=args.mode, control=args.control == "on",
         domain_id=args.domain_id, baseline=args.baseline, params=_parse_params(args.param),
-        log=None if args.quiet else sys.stderr, compose=args.compose,
+        log=None if args.quiet else sys.stderr,
+        compose=args.mode == "lockstep" if args.compose is None else args.compose,
     )
     counts = ", ".join(f"{t} {n}" for t, n in sorted(result.counts.items()))
     print(f"bag: {result.out} (domain {result.domain_id}, {result.wall_s:.1f} s wall): {counts}")
