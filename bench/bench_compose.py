@@ -8,7 +8,7 @@ Run: ``python bench/bench_compose.py [--quick] [--write bench/RESULTS_compose.md
    anchor; the two-process ping-pong of ``bench_ros.py``; ``piezoarm sim`` (three processes)
    and ``piezoarm sim --compose`` (one process), both recording every topic. Targets: composed
    ≥ 3x the three-process rate, ≥ 0.5 of the anchor, ≥ 4,000 steps/s where the anchor reaches 10k.
-2. **Realtime at 1 kHz**, recording (three processes, the default for realtime): the
+2. **Realtime at 1 kHz**, recording (three processes, the default for realtime, then composed): the
    plain-Python 1 kHz loop's on-time fraction and the two-process ping-pong's mean exchange
    measured in the same run; the stack at refine 1 (full plant) and at refine 20 with the modal
    plant (50 modes). Targets: ticks on time ≥ the loop's fraction minus 1 point, the same at
@@ -168,19 +168,24 @@ def main() -> int:
         say(f"| composed ≥ 3x three processes (same repetition) | {med(c3):.2f}x ({', '.join(f'{r:.2f}' for r in c3)}) "
             f"| {'yes' if med(c3) >= 3 else 'no'} |")
         say(f"| composed ≥ 0.5 of the anchor | {med(ca):.2f} | {'yes' if med(ca) >= 0.5 else 'no'} |")
-        scaled = med(rows['composed']) * 1e4 / anchor
-        say(f"| ≥ 4,000 steps/s where the anchor reaches 10k | anchor {anchor:,.0f}/s, composed "
-            f"{med(rows['composed']):,.0f}/s (scaled to a 10k anchor: {scaled:,.0f}) | "
-            f"{'yes' if scaled >= 4000 else 'no'} |")
+        composed = med(rows["composed"])
+        if anchor >= 1e4:
+            met = "yes" if composed >= 4000 else "no"
+        else:  # a slower host: the target scaled to its anchor
+            met = f"{'yes' if composed * 1e4 / anchor >= 4000 else 'no'} (scaled: {composed * 1e4 / anchor:,.0f})"
+        say(f"| ≥ 4,000 steps/s where the anchor reaches 10k | anchor {anchor:,.0f}/s, composed {composed:,.0f}/s | "
+            f"{met} |")
         say()
 
-        say(f"## Realtime at 1 kHz, {args.realtime_s:g} s per run, recording (three processes)")
+        say(f"## Realtime at 1 kHz, {args.realtime_s:g} s per run, recording (three processes, then composed)")
         say()
         floor = sleep_loop_jitter(min(args.realtime_s, 20.0))
         exchange_us = 1e6 / pingpong_rate(args.steps)
-        rt = {"refine 1, full plant (76 states)": realtime_run(args.realtime_s, work),
-              "refine 20, modal plant, 50 modes (1216 states)": realtime_run(args.realtime_s, work,
-                                                                             fine_modal_config(work))}
+        fine = fine_modal_config(work)
+        r1, r20 = "refine 1, full plant (76 states)", "refine 20, modal plant, 50 modes (1216 states)"
+        rt = {r1: realtime_run(args.realtime_s, work), r20: realtime_run(args.realtime_s, work, fine),
+              f"{r1}, composed": realtime_run(args.realtime_s, work, compose=True),
+              f"{r20}, composed": realtime_run(args.realtime_s, work, fine, compose=True)}
         say("| run | ticks | on time (≤ 0.5 ms) | period p50/p99/max µs | round trip p50/p99 µs | late | "
             "watchdog trips | recorder loss |")
         say("|---|---|---|---|---|---|---|---|")
@@ -202,9 +207,10 @@ def main() -> int:
         for label, frac in on_time.items():
             say(f"| {label}: on time ≥ loop − 1 point ({100 * floor['on_time'] - 1:.2f}%) | {100 * frac:.2f}% | "
                 f"{'yes' if 100 * frac >= 100 * floor['on_time'] - 1 else 'no'} |")
-        (l1, f1), (l20, f20) = on_time.items()
-        say(f"| refine 20 modal keeps the on-time fraction of refine 1 (within 1 point) | {100 * f20:.2f}% vs "
-            f"{100 * f1:.2f}% | {'yes' if 100 * (f1 - f20) <= 1 else 'no'} |")
+        for tail in ("", ", composed"):
+            f1, f20 = on_time[r1 + tail], on_time[r20 + tail]
+            say(f"| refine 20 modal keeps the on-time fraction of refine 1 (within 1 point){tail} | {100 * f20:.2f}% "
+                f"vs {100 * f1:.2f}% | {'yes' if 100 * (f1 - f20) <= 1 else 'no'} |")
         for label, r in rt.items():
             p50 = float(r["plant"].get("round_trip_p50_us", "nan"))
             say(f"| {label}: round trip p50 ≤ 1.5x mean exchange ({1.5 * exchange_us:.0f} µs) | {p50:.0f} µs | "
