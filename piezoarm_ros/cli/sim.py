@@ -1,5 +1,6 @@
-"""``piezoarm sim``: plant, controller and recorder as three ROS 2 processes, one recorded run
-(:func:`~piezoarm_ros.launch.sim.run_sim`)."""
+"""``piezoarm sim``: plant, controller and recorder, one recorded run
+(:func:`~piezoarm_ros.launch.sim.run_sim`): as three ROS 2 processes (the default, ``--processes``)
+or in one process on one executor (``--compose``)."""
 from __future__ import annotations
 
 import argparse
@@ -27,6 +28,13 @@ def register(sub: argparse._SubParsersAction) -> None:
     p.add_argument("--baseline", help="bag of an earlier run (e.g. --control off): print the ratios to it")
     p.add_argument("--param", action="append", default=[], metavar="NODE.NAME=VALUE",
                    help="extra node parameter, e.g. plant.clock_every=10 (repeatable)")
+    layout = p.add_mutually_exclusive_group()
+    layout.add_argument("--compose", action="store_true", default=None,
+                        help="the three nodes in one process on one executor: same topics and bag, a faster "
+                             "lockstep loop")
+    layout.add_argument("--processes", dest="compose", action="store_false",
+                        help="the three nodes as three processes (the default: each node scheduled on its "
+                             "own, the recorder niced; what a network run splits)")
     p.add_argument("--quiet", action="store_true", help="do not forward the nodes' output")
     p.add_argument("--interface", metavar="ADDR|NAME",
                    help="let DDS use this IPv4 address (or interface) of this host instead of loopback only")
@@ -57,6 +65,7 @@ def cmd_sim(args: argparse.Namespace) -> int:
             log=None if args.quiet else sys.stderr,
             network=Network(args.interface, tuple(args.peers), args.discovery_range),
             remote_controller=args.remote_controller,
+            compose=bool(args.compose),
         )
     except KeyboardInterrupt as exc:  # before the run started (the checks, the design): nothing was written
         raise KeyboardInterrupt(str(exc) or f"no bag was written (before the run started; {args.out} untouched)") from None

@@ -99,7 +99,7 @@ def run_sim(
     baseline: str | os.PathLike[str] | None = None, params: dict[str, dict[str, Any]] | None = None,
     log: IO[str] | None = sys.stderr, timeout_s: float | None = None, check_design: bool = True,
     network: Network = LOOPBACK, remote_controller: bool = False,
-    placement: Mapping[str, Placement] | None = None,
+    placement: Mapping[str, Placement] | None = None, compose: bool = False,
 ) -> SimResult:
     """Run plant, controller and recorder as three processes and record the run into ``out``.
 
@@ -138,6 +138,9 @@ def run_sim(
         this host's interface and the other host as a peer); the plant waits for it.
     placement
         Per node, a command prefix and a network of its own (e.g. ``ip netns exec NS``).
+    compose
+        Run the three nodes in one process on one executor (:mod:`piezoarm_ros.launch.compose`)
+        instead of three processes: same topics and bag, a faster lockstep loop.
 
     Raises
     ------
@@ -177,6 +180,15 @@ def run_sim(
         node_params[node].update(extra)
     params_file = nodes_params_file()
     t0 = time.monotonic()
+    if compose:  # one process for the three nodes (launch.compose)
+        from .compose import run_container
+
+        with tempfile.TemporaryDirectory(prefix="piezoarm-run-") as run_dir:
+            node_params["plant"].setdefault("run_report", str(Path(run_dir) / "plant.json"))
+            domain, codes = run_container(node_params, params_file, out_dir, domain_id, log, timeout_s)
+            wall = time.monotonic() - t0
+            _write_run_json(out_dir, Path(node_params["plant"]["run_report"]), wall, log)
+        return sim_result(out_dir, cfg, control, baseline, domain, codes, wall)
     # SIGINT and SIGTERM to the launcher raise KeyboardInterrupt: it owns its children and must stop them
     # (deferred while a child is being started and while the children are stopped: see launch/interrupts.py)
     stop = StopRequest(interrupt=True)
@@ -216,12 +228,18 @@ def run_sim(
             raise with_bag_state(failure, out_dir, claim)
         wall = time.monotonic() - t0
         _write_run_json(out_dir, Path(node_params["plant"]["run_report"]), wall, log)
+    return sim_result(out_dir, cfg, control, baseline, lease.domain_id, codes, wall)
+
+
+def sim_result(out_dir: Path, cfg: Config, control: bool, baseline: str | os.PathLike[str] | None,
+               domain_id: int, codes: dict[str, int], wall: float) -> SimResult:
+    """The :class:`SimResult` of a finished run: the counts and the summary read back from the bag."""
     with BagReader(out_dir) as reader:
         counts = {t: i.message_count for t, i in reader.topics.items()}
     summary = bag_summary(out_dir, "controlled" if control else "uncontrolled", cfg)
     base = bag_summary(baseline, f"baseline {Path(baseline).name}"[:22], cfg) if baseline is not None else None
     table = summary_table([base, summary] if base else [summary], baseline=base)
-    return SimResult(out_dir, lease.domain_id, codes, counts, summary, base, wall, table)
+    return SimResult(out_dir, domain_id, codes, counts, summary, base, wall, table)
 
 
 def _write_run_json(out_dir: Path, plant_report: Path, wall_s: float, log: IO[str] | None) -> None:
