@@ -9,7 +9,9 @@ Then per run the core's metrics (:func:`~piezoarm_ros.core.energy.run_metrics`; 
 over the last 10 s with the ratios to uncontrolled, settling time, peak and RMS of every voltage
 and torque, energy at the end over the start split into the designed modes and the rest; the
 figure (:func:`~piezoarm_ros.analysis.plots.plot_suppression`); for the hybrid ROS run the
-check of its recorded tip states against the core's own sampled loop; and the paper's own
+check of its recorded tip states against the core's own sampled loop; the output-feedback
+(LQG) hybrid run through ROS (:func:`~piezoarm_ros.cli.lqg_demo.demo_lqg`, ``--lqg``) beside the
+full-state ones; and the paper's own
 disturbance (``config/testbed.yaml``, ``paper_text``) as a core-only reproduction line.
 
 Output: ``OUT/<config name>/`` with ``hybrid.yaml`` and ``patches_only.yaml`` (the files the
@@ -21,6 +23,7 @@ runs read: the configuration with ``--duration``, and with the motors disabled),
 from __future__ import annotations
 
 import argparse
+import io
 import json
 import shutil
 import time
@@ -39,6 +42,7 @@ from ..core.model import build_model
 from ..core.simulate import simulate_sampled
 from ..errors import ConfigError
 from ..launch.sim import run_sim
+from .lqg_demo import LQG_CONFIG, demo_lqg
 
 MARKER = ".piezoarm-demo"
 DEFAULT_CONFIGS = ("config/testbed_hybrid.yaml", "config/testbed_realistic_hybrid.yaml")
@@ -59,6 +63,8 @@ def register(sub: argparse._SubParsersAction) -> None:
     p.add_argument("--duration", type=float, help="simulated time per run in s (default: the configuration's)")
     p.add_argument("--paper", default=PAPER_CONFIG, help="the paper's configuration for the core-only "
                                                          "reproduction line (default: %(default)s; 'none': skip)")
+    p.add_argument("--lqg", default=LQG_CONFIG, help="the output-feedback (LQG) hybrid run through ROS beside the "
+                                                     "full-state ones (default: %(default)s; 'none': skip)")
     p.add_argument("--out", default="runs/demo", help="output directory (default: %(default)s)")
     p.set_defaults(func=cmd_demo)
 
@@ -163,7 +169,8 @@ def cmd_demo(args: argparse.Namespace) -> int:
         via = via * len(args.config)
     if len(via) != len(args.config):
         raise ConfigError(f"--via: {len(via)} values for {len(args.config)} configurations (allowed: one, or one each)")
-    for config in [*args.config, *([] if args.paper == "none" else [args.paper])]:
+    extra = [c for c in (args.paper, args.lqg) if c != "none"]
+    for config in [*args.config, *extra]:
         load_config(config)  # a bad file fails now, before any run
     if out.exists() and not (out / MARKER).exists():
         raise ConfigError(f"--out: {out} exists and was not made by piezoarm demo (choose another --out)")
@@ -174,6 +181,14 @@ def cmd_demo(args: argparse.Namespace) -> int:
         text, _ = demo_one(config, out / Path(config).stem, args.duration, how)
         print(text + "\n", flush=True)
         texts.append(text)
+    if args.lqg != "none":
+        baseline = out / Path(args.config[0]).stem / "uncontrolled"
+        echo = io.StringIO()
+        with open(out / "lqg_nodes.log", "w") as log:
+            demo_lqg(out / Path(args.lqg).stem, config=args.lqg, duration=args.duration,
+                     baseline=baseline if (baseline / "metadata.yaml").is_file() else None, log=log, echo=echo)
+        texts.append(echo.getvalue().rstrip())
+        print(texts[-1] + "\n", flush=True)
     if args.paper != "none":
         texts.append(paper_line(args.paper, args.duration))
         print(texts[-1] + "\n")

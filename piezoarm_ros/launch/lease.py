@@ -146,6 +146,7 @@ class OutputClaim:
         os.write(fd, f"{os.getpid()}\n".encode())
         try:
             try:
+                self.directory.parent.mkdir(parents=True, exist_ok=True)  # `--out runs/NAME` in a fresh clone
                 os.mkdir(self.directory)
                 self.created = True
             except FileExistsError:
