@@ -74,10 +74,10 @@ def test_every_time_in_the_bag_is_simulated_time(twins: list[SimResult]) -> None
     times = [log for _t, log, _p, _d in messages]
     assert times == sorted(times)  # written in time order, as stored
     assert times[0] == 0 and times[-1] == STEPS * DT_NS
-    tie = {"/clock": 0, f"{NS}/state": 1, f"{NS}/tip_state": 2, f"{NS}/joint_states": 3, f"{NS}/arm_markers": 4,
-           f"{NS}/piezo_voltages": 5, "/diagnostics": 9}
+    tie = {"/clock": 0, f"{NS}/state": 1, f"{NS}/measurements": 2, f"{NS}/tip_state": 3, f"{NS}/joint_states": 4,
+           f"{NS}/arm_markers": 5, f"{NS}/piezo_voltages": 7, "/diagnostics": 11}
     keys = [(log, tie[topic]) for topic, log, _p, _d in messages]
-    assert keys == sorted(keys)  # within a step: clock, state, tip, joints, markers, commands, diagnostics
+    assert keys == sorted(keys)  # within a step: clock, state, measurements, tip, joints, markers, commands, diagnostics
     for topic, log, pub, msg in messages:
         assert pub == log, topic
         if topic == "/clock":

@@ -149,7 +149,7 @@ def test_composed_sim_stops_on_ctrl_c_with_a_finished_bag_and_exit_130(ros_env: 
         if proc.poll() is None:
             proc.kill()
     assert proc.returncode == 130
-    assert err.rstrip().endswith("piezoarm sim: interrupted")
+    assert err.rstrip().endswith(f"piezoarm sim: interrupted: the bag {out} is finished")
     for node in ("plant", "controller", "recorder"):  # stopped in this order, the recorder last
         assert re.search(rf"^\[composed\] .*\[piezoarm\.{node}\]: stopping on SIGINT", err, re.MULTILINE), err
     order = [m.group(1) for m in re.finditer(r"\[piezoarm\.(\w+)\]: stopping on SIGINT", err)]

@@ -36,6 +36,9 @@ from .sensors import SensorModel
 from .statespace import discretize
 
 UNOBSERVABLE = 1e-9
+NOISE_FLOOR = 1e-3
+"""Every designed mode's independent process force, relative to the largest modal force of the
+configured process noise (:func:`process_noise_input`)."""
 """Relative noise-weighted modal output below which a designed mode counts as unobservable."""
 
 
@@ -103,7 +106,14 @@ def process_noise_input(model: Model, dm: DesignModel, tip_force_std_n: float,
                         joint_torque_std_nm: float) -> tuple[np.ndarray, np.ndarray]:
     """``(Γ_w, W)``: the process noise of the design model, a piecewise-constant force at the
     end-effector (X, Y; ``tip_force_std_n`` N each step) and a torque at each driven joint
-    (``joint_torque_std_nm`` N·m), through the designed mode shapes, zero-order hold at ``dt``."""
+    (``joint_torque_std_nm`` N·m), through the designed mode shapes, zero-order hold at ``dt``.
+
+    Plus a floor: an independent modal force on every designed mode of :data:`NOISE_FLOOR` times
+    the largest modal force of the physical noise. An undamped mode the physical noise barely
+    excites would otherwise put the filter Riccati equation's pencil on the unit circle (no
+    stabilizing solution, or one that depends on rounding); the floor keeps every mode's filter
+    stable and changes the well-excited modes' gains by far less than the noise levels' own
+    uncertainty."""
     arm = model.arm
     st, t = arm.structure, arm.system.T
     tip = arm.node_index["11"]
@@ -116,9 +126,11 @@ def process_noise_input(model: Model, dm: DesignModel, tip_force_std_n: float,
             stds.append(joint_torque_std_nm)
     f_w = np.array(cols).T
     nm = dm.n_modes
-    g = np.vstack([np.zeros((nm, f_w.shape[1])), model.modes.shapes[:, :nm].T @ f_w])
+    modal = model.modes.shapes[:, :nm].T @ f_w
+    floor = NOISE_FLOOR * float(np.max(np.sqrt((modal**2) @ np.square(stds))))
+    g = np.vstack([np.zeros((nm, f_w.shape[1] + nm)), np.hstack([modal, np.eye(nm)])])
     gamma_w = discretize(dm.A, g, dm.dt).Gamma0
-    return gamma_w, np.diag(np.square(stds))
+    return gamma_w, np.diag(np.concatenate([np.square(stds), np.full(nm, floor**2)]))
 
 
 def check_observable(dm: DesignModel, c_z: np.ndarray, v: np.ndarray) -> None:

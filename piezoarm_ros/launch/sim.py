@@ -183,9 +183,14 @@ def run_sim(
     if compose:  # one process for the three nodes (launch.compose)
         from .compose import run_container
 
-        with tempfile.TemporaryDirectory(prefix="piezoarm-run-") as run_dir:
+        with OutputClaim(out_dir) as claim, tempfile.TemporaryDirectory(prefix="piezoarm-run-") as run_dir:
             node_params["plant"].setdefault("run_report", str(Path(run_dir) / "plant.json"))
-            domain, codes = run_container(node_params, params_file, out_dir, domain_id, log, timeout_s)
+            try:
+                domain, codes = run_container(node_params, params_file, out_dir, domain_id, log, timeout_s)
+            except KeyboardInterrupt:
+                raise KeyboardInterrupt(bag_state(out_dir, claim)) from None
+            except NodeFailure as failure:
+                raise with_bag_state(failure, out_dir, claim) from None
             wall = time.monotonic() - t0
             _write_run_json(out_dir, Path(node_params["plant"]["run_report"]), wall, log)
         return sim_result(out_dir, cfg, control, baseline, domain, codes, wall)

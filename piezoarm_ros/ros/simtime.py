@@ -40,8 +40,8 @@ from pathlib import Path
 
 from ..protocol import STEP_PREFIX
 
-TIE_ORDER = ("clock", "state", "tip_state", "joint_states", "arm_markers", "piezo_voltages",
-             "joint_torques", "applied_voltages", "applied_torques", "diagnostics")
+TIE_ORDER = ("clock", "state", "measurements", "tip_state", "joint_states", "arm_markers", "state_estimate",
+             "piezo_voltages", "joint_torques", "applied_voltages", "applied_torques", "diagnostics")
 """Order of the messages of one simulated time, by the topic's last name; other topics after."""
 _RANK = {name: i for i, name in enumerate(TIE_ORDER)}
 ARRAY = "std_msgs/msg/Float64MultiArray"
