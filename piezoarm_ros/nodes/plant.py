@@ -1,72 +1,33 @@
 """``plant``: the testbed model stepped exactly (Eq. 8, zero-order hold) every ``dt``.
 
-Topics (namespace ``/piezoarm`` by default, ``-r __ns:=/other`` moves them), Float64MultiArray
-unless said:
+It publishes, per step ``k`` (namespace ``/piezoarm``; the README's topic table gives the units
+and layouts): ``state`` ``X_k = [q, q̇]``, ``tip_state``, ``joint_states`` (effort = spring plus
+motor moment), ``measurements`` (the configured sensors, :mod:`.sensing`), ``/clock``,
+``arm_markers`` (:mod:`piezoarm_ros.ros.markers`) and ``/diagnostics``
+(:mod:`.plant_diagnostics`); in realtime also ``applied_voltages``/``applied_torques``. It takes
+the commands ``piezo_voltages`` and (motors enabled) ``joint_torques`` through one gate per
+stream (:mod:`.commands`) and steps the full command vector ``u = [e; τ_s, τ_e]``, the
+products of :func:`~piezoarm_ros.core.simulate.simulate_sampled`, or the retained modes
+(``plant.model: modal``, :class:`~piezoarm_ros.core.modal_plant.ModalPlant`).
 
-- ``state``: ``X_k = [q, q̇]`` (2n values; m, rad, m/s, rad/s) in the order of
-  ``model.arm.state_labels()``; ``tip_state``: node 11 ``[x, y, θ, vx, vy, ω]``, world frame,
-  absolute, SI;
-- ``measurements``: the configured ``sensors`` (:mod:`.sensing`; the layout names every entry),
-  ``y_k`` from ``X_k`` and the command applied over the last step, with seeded noise;
-- ``joint_states`` (sensor_msgs/JointState): shoulder, elbow, wrist; position = configured angle
-  + elastic rotation ``Δθ`` across the joint (rad; the encoder reading, noise included, when
-  ``sensors.encoders`` is enabled), velocity (rad/s), effort = the joint's total moment on its
-  inboard side, spring plus motor, ``k_θ Δθ - τ`` (N·m; ``τ`` the motor torque held over the
-  step that ends at this sample, ``u_{k-1}``: 0 at step 0, for the wrist and a disabled motor);
-  stamp = simulation time, ``frame_id = "world"``;
-- ``/clock``: simulation time ``k dt``; ``/diagnostics`` every ``diagnostics_period_s`` (wall);
-- ``applied_voltages`` (realtime only): the ``u_k`` of ``X_{k+1} = Φ X_k + Γ0 u_k`` (V, one per
-  patch, clamped; zeros while the watchdog has fired), tagged ``step=k``, ``k = 0..N-1``;
-- ``applied_torques`` (realtime, motors enabled): the ``[τ_s, τ_e]`` of the same step (N·m);
-- ``arm_markers`` (visualization_msgs/MarkerArray, every ``1 / marker_rate_hz`` of simulated
-  time): the deformed arm, amplified, patches and motors coloured (:mod:`piezoarm_ros.ros.markers`);
-- subscribed, ``piezo_voltages``: one voltage per patch (V) in the order of ``piezo.elements``;
-  ``joint_torques`` (when ``actuators`` enables a motor): ``[τ_s, τ_e]`` (N·m, a disabled
-  motor's entry held at 0). The plant steps the full command vector ``u = [e; τ_s, τ_e]``
-  (:mod:`.commands`: one gate per stream, the same rules for both).
+**lockstep** (default): once the peers have matched, for ``k = 0..N``: publish step ``k``, wait
+for the command tagged ``step=k`` on every enabled stream, step. A command tagged otherwise is
+rejected and counted, so no step is lost, doubled or answered twice; every stamp is ``k dt``
+(simulated time: a lockstep bag is a deterministic artifact, :mod:`piezoarm_ros.ros.simtime`), and
+the wall-clock figures go to the console and ``run_report``. The plant is the clock's source,
+so it does not itself run on ``use_sim_time``.
 
-The Float64MultiArray topics carry the step tag ``dim[1] = ("step=0000000042", 1, 1)``
-(:mod:`piezoarm_ros.protocol`), as CDR bytes of fixed layouts (:mod:`piezoarm_ros.ros.wire`).
-
-**lockstep** (default): after the controller (and, with ``wait_for_recorder``, a recorder on
-every topic) has matched for ``settle_s``, for ``k = 0..N`` (``N = round(duration_s / dt)``):
-publish ``X_k``, wait for the one command tagged ``step=k`` on every enabled command stream,
-and (``k < N``) step ``X_{k+1} = Φ X_k + Γ0 u_k``: the ``X``, ``U`` and ``tip`` of
-:func:`~piezoarm_ros.core.simulate.simulate_sampled`, ``N + 1`` messages per topic. A command
-tagged with another step (stale, repeated, a second controller) is rejected and counted, so no
-step is lost, doubled or answered twice; no answer within ``command_timeout_s`` ends the run
-(exit 1).
-
-**realtime**: ticks at ``t0 + (j + 1) dt`` (wall; a late tick is not skipped), each stepping with
-the newest command held; an answer older than the last published step counts as late. No
-command for ``command_timeout_s`` while the plant was listening fires the watchdog of that
-stream: zero volts (``applied_voltages`` shows them), or zero torques, until commands come back.
-
-Commands with a wrong length, NaN/infinity, undecodable or oversized bytes, a malformed step tag
-(lockstep: also untagged; realtime: untagged or malformed unless ``untagged_from`` allows the
-sender, :mod:`piezoarm_ros.ros.senders`) or a step not published are rejected, counted by kind
-(``rejected_<kind>``, ``torques_rejected_<kind>`` in ``/diagnostics``) and warned about (at most
-once a second per kind); values beyond the limits of ``actuators`` are clamped and counted.
-``/diagnostics`` also gives the published count per topic (to check a bag against), the last
-accepted command's step, the watchdog, the tick timing and the round trip.
-
-Simulated time in lockstep: every stamp (``/diagnostics`` included) is ``k dt``, and
-``/diagnostics`` is published every ``diagnostics_period_s`` of simulated time without the
-wall-clock figures (and, while waiting for the peers without ``wait_for_recorder``, every
-``diagnostics_period_s`` of wall time) (a lockstep bag is a deterministic artifact, :mod:`piezoarm_ros.ros.simtime`);
-those (steps/s, round trip) go to the console and to ``run_report``. The plant is the clock's
-source (it publishes ``/clock``), so it does not itself run on ``use_sim_time``.
+**realtime**: ticks at ``t0 + (j + 1) dt`` (wall), each stepping with the newest commands held; a
+stream silent for ``command_timeout_s`` is dropped to zero by its watchdog until it speaks again.
 """
 from __future__ import annotations
 
 import math
 import time
-from dataclasses import dataclass
 from typing import Any
 
 import numpy as np
-from builtin_interfaces.msg import Time
-from diagnostic_msgs.msg import DiagnosticArray, DiagnosticStatus
+from diagnostic_msgs.msg import DiagnosticArray
 from rclpy.qos import ReliabilityPolicy
 from rosgraph_msgs.msg import Clock
 from sensor_msgs.msg import JointState
@@ -77,63 +38,30 @@ from ..core.arm import JOINT_NAMES
 from ..core.modal_plant import ModalPlant
 from ..core.runlimits import check_steps
 from . import PLANT_RUNNING, announce_ready
-from .commands import REJECTED_KINDS, CommandStream, CommandStreams
+from .commands import CommandStream, CommandStreams
+from .plant_diagnostics import ON_TIME_US, PlantDiagnostics
+from .plant_params import DEFAULT_TIMEOUT_S, PlantParams
 from .sensing import PlantSensing, sensors_enabled
 from ..protocol import (
-    APPLIED_TOPIC, APPLIED_TORQUE_TOPIC, CLOCK_TOPIC, DIAGNOSTICS_TOPIC, DIAGNOSTICS_TYPE, ESTIMATE_TOPIC,
-    JOINT_TOPIC, MARKER_TOPIC, MEASUREMENTS_TOPIC, MODES, STATE_LABEL, STATE_TOPIC, TIP_LABEL, TIP_TOPIC,
+    APPLIED_TOPIC, APPLIED_TORQUE_TOPIC, CLOCK_TOPIC, DIAGNOSTICS_TOPIC, ESTIMATE_TOPIC,
+    JOINT_TOPIC, MARKER_TOPIC, MEASUREMENTS_TOPIC, STATE_LABEL, STATE_TOPIC, TIP_LABEL, TIP_TOPIC,
     TORQUE_TOPIC, VOLTAGE_TOPIC,
 )
 from ..ros.markers import MarkerStream
 from ..ros.simtime import run_report
-from ..ros.diagnostics import FaultCounter, Histogram, diagnostic_status
+from ..ros.diagnostics import FaultCounter, Histogram
 from ..ros.libc import set_timer_slack
-from ..ros.params import load_model, param
+from ..ros.params import load_model
 from ..ros.senders import UntaggedSenders
 from ..ros.qos import DIAGNOSTICS_QOS, stream_qos
 from ..ros.spin import PiezoNode, run_node
-from ..ros.wire import (ArrayWire, ClockWire, JointStateWire, aligned, aligned_empty, decode_checked, stamp,
-                        zero_padded)
+from ..ros.wire import ArrayWire, ClockWire, JointStateWire, aligned, aligned_empty, decode_checked, stamp
 
-DEFAULT_TIMEOUT_S = {"lockstep": 5.0, "realtime": 0.05}
-ON_TIME_US = 500.0
 RING = 4096  # publish times kept for round-trip matching (steps)
 JOINT_FRAME = "world"
 
 
-@dataclass(frozen=True)
-class PlantParams:
-    """Parameters of the plant node (all read-only)."""
-
-    config: str = param("path of the model configuration YAML (e.g. config/testbed.yaml)", "")
-    mode: str = param("lockstep: wait for the command answering each step; realtime: wall-clock timer at 1/dt",
-                      "lockstep", choices=MODES)
-    duration_s: float = param("simulated time after which the plant stops and exits 0 (s; 0 = run forever)",
-                              0.0, lo=0.0)
-    command_timeout_s: float = param("realtime: zero volts when no command came for this long (watchdog); "
-                                     "lockstep: give up when a step's answer takes longer (s; 0 = the mode's "
-                                     "default, 0.05 realtime, 5 lockstep)", 0.0, lo=0.0)
-    wait_for_recorder: bool = param("before step 0 also wait until a recorder subscribes to every topic", False)
-    startup_timeout_s: float = param("give up (exit 1) when the peers have not appeared within this wall time "
-                                     "(s; 0 = wait forever)", 0.0, lo=0.0)
-    settle_s: float = param("wall time the peers must have been matched before step 0, so that every DDS "
-                            "endpoint has matched both ways (s)", 0.3, lo=0.0)
-    clock_every: int = param("lockstep: publish /clock every N steps (realtime: every step)", 1, lo=1)
-    qos_depth: int = param("realtime: KEEP_LAST depth of the published streams (messages)", 1000, lo=1)
-    diagnostics_period_s: float = param("wall period of /diagnostics (s)", 1.0, lo=0.01)
-    busy_wait_s: float = param("realtime: wait the last this much before each tick actively (s): ticks "
-                               "on time at the price of CPU; 0 = sleep only", 0.0002, lo=0.0, hi=0.01)
-    untagged_from: tuple[str, ...] = param("realtime: nodes (/ns/name or name) whose untagged commands are applied "
-                                           "while they are the only publishers of piezo_voltages (empty: none; "
-                                           "lockstep never applies one)", ())
-    marker_rate_hz: float = param("rate of arm_markers in simulated time (Hz; 0 = none)", 30.0, lo=0.0)
-    marker_amplification: float = param("arm_markers: deflection drawn this many times larger (10: 1 cm "
-                                        "shows as 10 cm)", 10.0, lo=1e-6)
-    run_report: str = param("when set, write the run's wall-clock figures (steps/s, round trip) to this "
-                            "JSON file at the end", "")
-
-
-class Plant(PiezoNode):
+class Plant(PlantDiagnostics, PiezoNode):
     """The simulated testbed (see the module docstring for topics and protocol)."""
 
     Params = PlantParams
@@ -463,78 +391,6 @@ class Plant(PiezoNode):
                           f"{self.period_us.percentile(50):.0f}/{self.period_us.percentile(99):.0f}/"
                           f"{self.period_us.max_us:.0f} us, round trip p50/p99 {self.rtt_us.percentile(50):.0f}/"
                           f"{self.rtt_us.percentile(99):.0f} us" if self.params.mode == "realtime" else ""))
-
-    # ------------------------------------------------------------------ diagnostics
-
-    def wall_figures(self) -> dict[str, object]:
-        """The run's wall-clock figures (not in a lockstep bag: they differ run to run)."""
-        wall = self.wall_s if self.finished else time.perf_counter() - self._run_started
-        return {"mode": self.params.mode, "steps": self.k, "sim_time_s": self.k * self.dt, "run_wall_s": wall,
-                "steps_per_s": self.k / wall if wall > 0 else math.nan,
-                "round_trip_p50_us": self.rtt_us.percentile(50), "round_trip_p99_us": self.rtt_us.percentile(99),
-                "round_trip_max_us": self.rtt_us.max_us, "round_trips": self.rtt_us.count}
-
-    def diagnostics_values(self) -> dict[str, object]:
-        """Everything ``/diagnostics`` reports, by key (times in µs)."""
-        values: dict[str, object] = {
-            "mode": self.params.mode, "step": self.k, "sim_time_s": self.k * self.dt, "steps_total":
-            self.n_steps if self.n_steps is not None else "unbounded", "overruns": self.overruns,
-            "commands_received": self.commands.received, "commands_accepted": self.commands.accepted,
-            "commands_rejected": self.faults.total(),
-            "commands_clamped": self.commands.clamped, "commands_late": self.commands.late,
-            "watchdog": "fired" if self.watchdog_fired else "ok", "watchdog_trips": self.watchdog_trips,
-            "command_timeout_s": self.timeout,
-            "last_command_step": "none" if self.commands.last_step is None else self.commands.last_step,
-            "input_path": self.inputs.path,
-            **self.streams.diagnostics(),
-            "commands_dropped": self._sub_cmd.dropped, "commands_dropped_exact": self._sub_cmd.dropped_exact,
-            **({"torques_dropped": self._sub_torque.dropped} if self._sub_torque is not None else {}),
-        }
-        for kind in REJECTED_KINDS:
-            values[f"rejected_{kind}"] = self.faults.counts.get(f"rejected_{kind}", 0)
-        if self.params.mode == "realtime":
-            values.update({
-                "ticks": self.lateness_us.count,
-                "ticks_on_time_fraction": self.lateness_us.fraction_at_most(ON_TIME_US),
-                "period_p50_us": self.period_us.percentile(50), "period_p99_us": self.period_us.percentile(99),
-                "period_max_us": self.period_us.max_us,
-            })
-        if self.params.mode == "lockstep":  # simulated time only: the wall figures go to run_report
-            values.update({f"published {topic}": n for topic, n in sorted(self.published_counts().items())})
-            return values
-        if self.running:
-            wall = self.wall_s if self.finished else time.perf_counter() - self._run_started
-            values.update({"run_wall_s": wall, "steps_per_s": self.k / wall if wall > 0 else math.nan})
-        values.update({"round_trip_p50_us": self.rtt_us.percentile(50), "round_trip_p99_us":
-                       self.rtt_us.percentile(99), "round_trip_max_us": self.rtt_us.max_us,
-                       "round_trips": self.rtt_us.count})
-        values.update({f"published {topic}": n for topic, n in sorted(self.published_counts().items())})
-        return values
-
-    def _diagnostics_tick(self) -> None:
-        """The wall timer: realtime always; lockstep only while waiting for the peers and not
-        for a recorder (a recorded lockstep run has diagnostics at simulated times only)."""
-        if self.params.mode == "realtime" or not (self.running or self.params.wait_for_recorder):
-            self._publish_diagnostics()
-
-    def _publish_diagnostics(self) -> None:
-        if self.watchdog_fired:
-            level, text = DiagnosticStatus.WARN, f"watchdog fired: no command for {self.timeout * 1e3:g} ms, zero volts"
-        elif self.finished:
-            level, text = DiagnosticStatus.OK, "finished"
-        elif not self.running:
-            level, text = DiagnosticStatus.OK, "waiting for peers"
-        else:
-            level, text = DiagnosticStatus.OK, "running"
-        msg = DiagnosticArray()
-        if self.params.mode == "lockstep":
-            sec, nsec = stamp(self.k * self.dt_ns)
-            msg.header.stamp = Time(sec=sec, nanosec=nsec)
-        else:
-            msg.header.stamp = self.get_clock().now().to_msg()
-        msg.status = [diagnostic_status(f"{self.get_fully_qualified_name()}: plant", level, text,
-                                        self.diagnostics_values())]
-        self.publish_waiting(self._pub_diag, zero_padded(DIAGNOSTICS_TYPE, msg), give_up_s=1.0)
 
 
 def main(args: list[str] | None = None) -> int:
