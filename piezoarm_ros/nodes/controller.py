@@ -29,7 +29,6 @@ from __future__ import annotations
 from dataclasses import dataclass
 from typing import Any
 
-from builtin_interfaces.msg import Time
 from diagnostic_msgs.msg import DiagnosticArray, DiagnosticStatus
 from rcl_interfaces.msg import SetParametersResult
 from rclpy.parameter import Parameter
@@ -38,11 +37,11 @@ from std_msgs.msg import Float64MultiArray
 from ..core.lqr import damping_ratios, design_lqr
 from ..core.model import TORQUE_NAMES
 from ..protocol import DIAGNOSTICS_TOPIC, DIAGNOSTICS_TYPE, MODES, TORQUE_TOPIC, VOLTAGE_TOPIC
-from ..ros.diagnostics import FaultCounter, diagnostic_status
+from ..ros.diagnostics import FaultCounter, diagnostic_array, diagnostic_status
 from ..ros.params import load_model, param
 from ..ros.qos import DIAGNOSTICS_QOS, stream_qos
 from ..ros.spin import PiezoNode, run_node
-from ..ros.wire import ArrayWire, as_doubles, decode_checked, float_array, set_step, stamp, zero_padded
+from ..ros.wire import ArrayWire, as_doubles, decode_checked, float_array, set_step, zero_padded
 from .feedback import make_feedback
 
 
@@ -146,18 +145,13 @@ class Controller(PiezoNode):
         self._publish_diagnostics()
 
     def _publish_diagnostics(self) -> None:
-        msg = DiagnosticArray()
-        if self.params.mode == "lockstep":
-            sec, nsec = stamp(self._last_step * self._dt_ns)
-            msg.header.stamp = Time(sec=sec, nanosec=nsec)
-        else:
-            msg.header.stamp = self.get_clock().now().to_msg()
-        msg.status = [diagnostic_status(
+        status = diagnostic_status(
             f"{self.get_fully_qualified_name()}: controller", DiagnosticStatus.OK,
             "control on" if self.control_enabled else "control off (zero volts)",
             {"states_answered": self.answered, "states_rejected": self.faults.total(),
              "control_enabled": self.control_enabled, "voltage_limit_v": self._lim,
-             **{f"published {topic}": n for topic, n in sorted(self.published_counts().items())}})]
+             **{f"published {topic}": n for topic, n in sorted(self.published_counts().items())}})
+        msg = diagnostic_array(self, self._last_step * self._dt_ns if self.params.mode == "lockstep" else None, status)
         self.publish_waiting(self._pub_diag, zero_padded(DIAGNOSTICS_TYPE, msg), give_up_s=1.0)
 
 

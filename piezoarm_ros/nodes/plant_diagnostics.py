@@ -10,12 +10,11 @@ from __future__ import annotations
 import math
 import time
 
-from builtin_interfaces.msg import Time
-from diagnostic_msgs.msg import DiagnosticArray, DiagnosticStatus
+from diagnostic_msgs.msg import DiagnosticStatus
 
 from ..protocol import DIAGNOSTICS_TYPE
-from ..ros.diagnostics import diagnostic_status
-from ..ros.wire import stamp, zero_padded
+from ..ros.diagnostics import diagnostic_array, diagnostic_status
+from ..ros.wire import zero_padded
 from .commands import REJECTED_KINDS
 
 ON_TIME_US = 500.0
@@ -85,12 +84,7 @@ class PlantDiagnostics:
             level, text = DiagnosticStatus.OK, "waiting for peers"
         else:
             level, text = DiagnosticStatus.OK, "running"
-        msg = DiagnosticArray()
-        if self.params.mode == "lockstep":
-            sec, nsec = stamp(self.k * self.dt_ns)
-            msg.header.stamp = Time(sec=sec, nanosec=nsec)
-        else:
-            msg.header.stamp = self.get_clock().now().to_msg()
-        msg.status = [diagnostic_status(f"{self.get_fully_qualified_name()}: plant", level, text,
-                                        self.diagnostics_values())]
+        msg = diagnostic_array(self, self.k * self.dt_ns if self.params.mode == "lockstep" else None,
+                               diagnostic_status(f"{self.get_fully_qualified_name()}: plant", level, text,
+                                                 self.diagnostics_values()))
         self.publish_waiting(self._pub_diag, zero_padded(DIAGNOSTICS_TYPE, msg), give_up_s=1.0)

@@ -7,7 +7,8 @@ import time
 from typing import Any
 
 import numpy as np
-from diagnostic_msgs.msg import DiagnosticStatus, KeyValue
+from builtin_interfaces.msg import Time
+from diagnostic_msgs.msg import DiagnosticArray, DiagnosticStatus, KeyValue
 
 
 def diagnostic_status(name: str, level: bytes, message: str, values: dict[str, Any]) -> DiagnosticStatus:
@@ -21,6 +22,18 @@ def diagnostic_status(name: str, level: bytes, message: str, values: dict[str, A
 
     return DiagnosticStatus(level=level, name=name, message=message, hardware_id="piezoarm_sim",
                             values=[KeyValue(key=k, value=fmt(v)) for k, v in values.items()])
+
+
+def diagnostic_array(node: Any, sim_time_ns: int | None, *statuses: DiagnosticStatus) -> DiagnosticArray:
+    """A ``DiagnosticArray`` of ``statuses`` stamped with the simulated time ``sim_time_ns`` (a
+    lockstep node: the bag stays the same file every run), or with ``node``'s clock when None."""
+    msg = DiagnosticArray()
+    if sim_time_ns is None:
+        msg.header.stamp = node.get_clock().now().to_msg()
+    else:
+        msg.header.stamp = Time(sec=sim_time_ns // 1_000_000_000, nanosec=sim_time_ns % 1_000_000_000)
+    msg.status = list(statuses)
+    return msg
 
 
 class FaultCounter:
