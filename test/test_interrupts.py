@@ -59,10 +59,13 @@ def _start(tmp_path: Path, env: dict[str, str], duration: str) -> tuple[subproce
 def _finished_or_none(out: Path, err: str) -> None:
     last = err.strip().splitlines()[-1]
     assert last.startswith("piezoarm sim: interrupted: "), err
+    assert "Traceback" not in err, err  # not from a node stopped while it still imported either
     if (out / "metadata.yaml").is_file():
         assert "is finished" in last
         with BagReader(out) as reader:
-            assert sum(t.message_count for t in reader.topics.values()) > 0
+            recorded = sum(t.message_count for t in reader.topics.values())
+        # a stop that came while the nodes were still starting leaves a finished empty bag, said so
+        assert recorded > 0 or last.endswith(", empty: stopped before the run started"), (recorded, last)
     else:
         assert "no bag was written" in last or "nothing written" in last, last
         assert not out.exists(), (last, list(out.iterdir()))

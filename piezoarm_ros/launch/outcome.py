@@ -8,15 +8,17 @@ from __future__ import annotations
 
 from pathlib import Path
 
+from ..bag import BagReader
 from ..bag.lock import live_writer
-from ..errors import NodeFailure
+from ..errors import BagError, NodeFailure
 from .lease import OutputClaim
 
 
 def bag_state(out_dir: Path, claim: OutputClaim) -> str:
     """One clause on the bag of a run that did not end normally."""
     if (out_dir / "metadata.yaml").is_file():
-        return f"the bag {out_dir} is finished"
+        return f"the bag {out_dir} is finished" + ("" if _holds_messages(out_dir) else
+                                                   ", empty: stopped before the run started")
     writer = live_writer(out_dir)
     if writer is not None:
         return f"{out_dir} is still being written by process {writer or '?'}: not touched"
@@ -24,6 +26,16 @@ def bag_state(out_dir: Path, claim: OutputClaim) -> str:
         removed = claim.remove_if_empty()
         return f"no bag was written ({out_dir} {'removed' if removed else 'left as it was'})"
     return f"the bag is incomplete: `piezoarm bag recover {out_dir}` completes it up to the recorder's last flush"
+
+
+def _holds_messages(out_dir: Path) -> bool:
+    """The finished bag ``out_dir`` holds at least one message (True when it cannot be read:
+    then it is not this module's to judge)."""
+    try:
+        with BagReader(out_dir) as reader:
+            return any(info.message_count for info in reader.topics.values())
+    except BagError:
+        return True
 
 
 def with_bag_state(failure: NodeFailure, out_dir: Path, claim: OutputClaim) -> NodeFailure:

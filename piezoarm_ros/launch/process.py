@@ -2,7 +2,8 @@
 forwarded line by line with a prefix, and stopping them (SIGINT, SIGTERM, SIGKILL).
 
 The children run in their own session (a Ctrl-C reaches the launcher only, which then stops them
-in order) and get SIGTERM if the launcher dies (``PR_SET_PDEATHSIG``).
+in order) and get SIGTERM if the launcher dies (``PR_SET_PDEATHSIG``, which each node asks for
+itself: :func:`~piezoarm_ros.ros.libc.follow_launcher`; nothing runs between fork and exec).
 """
 from __future__ import annotations
 
@@ -18,7 +19,7 @@ from typing import IO, Any
 from ..errors import ConfigError, NodeFailure
 from ..nodes import READY_FILE_ENV
 from ..protocol import DEFAULT_NAMESPACE as NAMESPACE
-from ..ros.libc import parent_death_signal
+from ..ros.libc import LAUNCHER_PID_ENV
 
 STOP_TIMEOUTS_S = {"plant": (5.0, 3.0), "controller": (5.0, 3.0), "recorder": (30.0, 10.0),
                   "composed": (30.0, 10.0)}
@@ -81,19 +82,13 @@ def _ros_value(value: Any) -> str:
     return str(value)
 
 
-def _child_setup(niceness: int) -> Any:
-    """What runs in a child between fork and exec: on Linux, SIGTERM when the launcher dies
-    (``PR_SET_PDEATHSIG``); the node's nice value."""
-
-    def setup() -> None:  # pragma: no cover -- runs in the child
-        parent_death_signal(signal.SIGTERM)
-        if niceness:
-            try:
-                os.nice(niceness)
-            except OSError:
-                pass
-
-    return setup
+def _renice(pid: int, niceness: int) -> None:
+    """Raise the nice value of the started child ``pid`` by ``niceness`` (from the launcher's)."""
+    if niceness:
+        try:
+            os.setpriority(os.PRIO_PROCESS, pid, os.getpriority(os.PRIO_PROCESS, 0) + niceness)
+        except OSError:
+            pass
 
 
 class NodeProcess:
@@ -112,10 +107,12 @@ class NodeProcess:
         if ready_file is not None:
             ready_file.unlink(missing_ok=True)
             env = {**env, READY_FILE_ENV: str(ready_file)}
+        env = {**env, LAUNCHER_PID_ENV: str(os.getpid())}
         self.proc = subprocess.Popen(
             cmd, env=env, stdin=subprocess.DEVNULL, stdout=subprocess.PIPE, stderr=subprocess.STDOUT,
-            text=True, bufsize=1, start_new_session=True, preexec_fn=_child_setup(niceness),
+            text=True, bufsize=1, start_new_session=True,
         )
+        _renice(self.proc.pid, niceness)
         self._sink = sink
         self._reader = threading.Thread(target=self._forward, name=f"{name}-output", daemon=True)
         self._reader.start()

@@ -2,11 +2,19 @@
 
 Each module has one Node and a ``main(args=None)`` (the console script of the same name, in
 ``lib/piezoarm_ros``); the plumbing they share is :mod:`piezoarm_ros.ros`. Importing this
-package does not import rclpy.
+package does not import rclpy. In a node process the launcher started, it makes a stop that
+comes while the node still imports end the process quietly
+(:func:`~piezoarm_ros.ros.stop.exit_on_early_stop`).
 """
 from __future__ import annotations
 
 import os
+
+from ..ros.libc import launched_by_launcher
+from ..ros.stop import exit_on_early_stop
+
+if launched_by_launcher():  # a node process of `piezoarm sim`, before its heavy imports
+    exit_on_early_stop()
 
 PLANT_RUNNING = "peers matched: running"
 """What the plant logs when its run starts (step 0), for a human reading its log."""

@@ -38,6 +38,7 @@ from rclpy.signals import SignalHandlerOptions
 
 from ..errors import PiezoarmError
 from .inputs import RCLError, _rclpy
+from .libc import follow_launcher
 from .spin import HOUSEKEEPING_S, PiezoNode, make_executor, ros_arguments_error
 from .stop import StopRequest, stop_signals
 
@@ -154,6 +155,7 @@ def run_composed(name: str, factories: Sequence[tuple[str, NodeFactory]], args: 
     A :class:`PiezoarmError` or a refused command line while building a node is one FATAL line
     naming the node, and its exit code (the nodes built so far are stopped).
     """
+    follow_launcher()
     context = Context()
     rclpy.init(args=args if args is not None else [sys.argv[0]], context=context,
                signal_handler_options=SignalHandlerOptions.NO)

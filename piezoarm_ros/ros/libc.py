@@ -1,9 +1,14 @@
 """The few libc calls the nodes and the launcher make through ctypes (Linux; no-ops elsewhere)."""
 from __future__ import annotations
 
+import os
 import signal
 import sys
 from typing import Any
+
+LAUNCHER_PID_ENV = "PIEZOARM_LAUNCHER_PID"
+"""The launcher's process id in a launched node's environment: the node asks for SIGTERM when
+that process dies (:func:`follow_launcher`)."""
 
 _LIBC: Any = None
 
@@ -45,9 +50,33 @@ def set_timer_slack(seconds: float) -> None:
 
 def parent_death_signal(signum: int = signal.SIGTERM) -> None:
     """Linux: have the kernel send ``signum`` to the calling process when its parent dies
-    (``PR_SET_PDEATHSIG``); called in a launched child between fork and exec."""
+    (``PR_SET_PDEATHSIG``)."""
     if sys.platform.startswith("linux"):
         try:
             _libc().prctl(1, int(signum))  # PR_SET_PDEATHSIG
         except OSError:
             pass
+
+
+def launched_by_launcher() -> bool:
+    """This process is a node the launcher started and still runs under (its direct child)."""
+    launcher = os.environ.get(LAUNCHER_PID_ENV, "")
+    return launcher.isdigit() and os.getppid() == int(launcher)
+
+
+def follow_launcher() -> None:
+    """A launched node's first call: SIGTERM when the launcher named by :data:`LAUNCHER_PID_ENV`
+    dies, and at once if it has died already (the node was reparented before asking).
+
+    Done in the node, not between fork and exec (``preexec_fn``): a launcher with threads (the
+    output forwarders, a test's DDS threads, two runs side by side) can fork while another
+    thread holds the dynamic loader's or an allocator's lock, and a child that then runs Python
+    code (loading libc through ctypes) before exec waits for that lock forever, and the
+    launcher with it (``subprocess`` waits for the exec).
+    """
+    launcher = os.environ.get(LAUNCHER_PID_ENV, "")
+    if not launcher.isdigit():
+        return
+    parent_death_signal(signal.SIGTERM)
+    if os.getppid() != int(launcher):
+        os.kill(os.getpid(), signal.SIGTERM)

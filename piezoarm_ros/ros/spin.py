@@ -29,6 +29,7 @@ from rclpy.signals import SignalHandlerOptions
 from ..errors import ConfigError, PiezoarmError, one_line
 from ..protocol import DEFAULT_NAMESPACE
 from .inputs import TAKE_PER_PASS, DirectInputs, DirectSubscription, RCLError, input_path
+from .libc import follow_launcher
 from .params import declare_params
 from .stop import StopRequest, stop_signals
 
@@ -232,6 +233,7 @@ def run_node(name: str, factory: Callable[[Context], PiezoNode], args: list[str]
     a bad configuration); the node's :meth:`PiezoNode.finish` code otherwise; 0 after a
     requested stop.
     """
+    follow_launcher()
     context = Context()
     # rcl logs its own error lines about a bad command line before raising: keep them quiet so
     # that the user gets the one FATAL line below

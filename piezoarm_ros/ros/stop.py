@@ -3,6 +3,7 @@ launcher to stop. Python-level handlers: the loops that check it return at least
 hundred milliseconds, so a request is seen within that."""
 from __future__ import annotations
 
+import os
 import signal
 import threading
 from collections.abc import Callable, Iterator
@@ -57,3 +58,20 @@ def stop_signals(stop: StopRequest) -> Iterator[StopRequest]:
     finally:
         for s, handler in previous.items():
             signal.signal(s, handler)
+
+
+def exit_on_early_stop() -> None:
+    """Until the node installs its own handlers (:func:`stop_signals`), SIGINT and SIGTERM end
+    the process at once, quietly, with exit code 0.
+
+    A launched node spends its first second importing (numpy, scipy, rclpy); a launcher that is
+    stopped then stops its children too, and Python's default SIGINT handler would print a
+    ``KeyboardInterrupt`` traceback from the middle of an import. Nothing is written yet that
+    a quiet exit could lose.
+    """
+
+    def leave(signum: int, frame: Any) -> None:
+        os._exit(0)
+
+    for s in STOP_SIGNALS:
+        signal.signal(s, leave)
