@@ -1,9 +1,11 @@
 """The realtime loop under hostile input (issue 14.5): the longest tick period of a realtime
 ``piezoarm sim`` (1 kHz, recording) unloaded, under a 20 kHz flood of malformed commands and
 under 20 Hz commands of 1e6 doubles (8 MB), measured in the same run, interleaved ``--repeat``
-times; each loaded run's ratio to the unloaded run of its repetition.
+times; each loaded run's ratio to the unloaded run of its repetition, for each plant
+``realtime_priority`` given (``--priorities 50,0``: the loop thread under SCHED_FIFO at 50, the
+default, and under normal scheduling).
 
-Run: ``python bench/bench_flood.py [--seconds 4] [--repeat 2] [--write bench/RESULTS_flood.md]``.
+Run: ``python bench/bench_flood.py [--seconds 4] [--repeat 2] [--priorities 50,0] [--write bench/RESULTS_flood.md]``.
 
 The flooder is a node in this process on the run's domain (read from the plant's environment),
 publishing on ``/piezoarm/piezo_voltages`` from the moment the plant exists. The numbers are the
@@ -87,14 +89,15 @@ def _plant_final(bag: Path) -> dict[str, str]:
     return last
 
 
-def one_run(load: tuple[float, int] | None, seconds: float, out: Path) -> dict[str, float]:
+def one_run(load: tuple[float, int] | None, seconds: float, out: Path, priority: int) -> dict[str, float]:
     stop, sent = threading.Event(), [0]
     thread = None
     if load is not None:
         thread = threading.Thread(target=_flooder, args=(*load, stop, sent), daemon=True)
         thread.start()
     try:
-        run_sim(CONFIG, out, duration_s=seconds, mode="realtime", log=None, timeout_s=seconds * 10 + 60)
+        run_sim(CONFIG, out, duration_s=seconds, mode="realtime", log=None, timeout_s=seconds * 10 + 60,
+                params={"plant": {"realtime_priority": priority}})
     finally:
         stop.set()
         if thread is not None:
@@ -110,28 +113,33 @@ def main() -> int:
     ap = argparse.ArgumentParser(description=__doc__.split("\n\n")[0])
     ap.add_argument("--seconds", type=float, default=4.0)
     ap.add_argument("--repeat", type=int, default=2)
+    ap.add_argument("--priorities", default="50,0",
+                    help="plant realtime_priority values, comma-separated (0: normal scheduling)")
     ap.add_argument("--write", type=Path)
     args = ap.parse_args()
+    priorities = [int(p) for p in args.priorities.split(",")]
     load_avg = " ".join(f"{v:.2f}" for v in os.getloadavg())
-    results: dict[str, list[dict[str, float]]] = {name: [] for name in LOADS}
+    results: dict[tuple[int, str], list[dict[str, float]]] = {(p, name): [] for p in priorities for name in LOADS}
     with tempfile.TemporaryDirectory(prefix="bench-flood-") as tmp:
         for rep in range(args.repeat):
-            for i, (name, load) in enumerate(LOADS.items()):
-                results[name].append(one_run(load, args.seconds, Path(tmp) / f"r{rep}_{i}"))
-                print(name, results[name][-1], flush=True)
+            for prio in priorities:
+                for i, (name, load) in enumerate(LOADS.items()):
+                    results[prio, name].append(one_run(load, args.seconds, Path(tmp) / f"r{rep}_{prio}_{i}", prio))
+                    print(prio, name, results[prio, name][-1], flush=True)
     lines = [f"# The realtime loop under hostile input (`bench/bench_flood.py`)", "",
              f"Machine: {os.cpu_count()} cores, {platform.processor() or platform.machine()}, host {platform.node()}; "
              f"Python {platform.python_version()}; load average at start {load_avg} (other jobs shared the machine).",
              f"Realtime `piezoarm sim` at 1 kHz for {args.seconds:g} s, recording; {args.repeat} interleaved repetitions.", "",
-             "| load | longest tick period, µs (each) | ratio to the unloaded run of the same repetition (each) | "
-             "p99 period, µs | ticks on time | sent / received / rejected / dropped (last repetition) |",
-             "|---|---|---|---|---|---|"]
-    base = [r["period_max_us"] for r in results["unloaded"]]
-    for name, runs in results.items():
+             "| plant `realtime_priority` | load | longest tick period, µs (each) | ratio to the unloaded run of the "
+             "same priority and repetition (each) | p99 period, µs | ticks on time | sent / received / rejected / "
+             "dropped (last repetition) |",
+             "|---|---|---|---|---|---|---|"]
+    for (prio, name), runs in results.items():
+        base = [r["period_max_us"] for r in results[prio, "unloaded"]]
         ratios = [r["period_max_us"] / b for r, b in zip(runs, base)]
         last = runs[-1]
         each = ", ".join(f"{r['period_max_us']:.0f}" for r in runs)
-        lines.append(f"| {name} | {each} | "
+        lines.append(f"| {prio if prio else '0 (normal scheduling)'} | {name} | {each} | "
                      f"**{max(ratios):.2f}** max ({', '.join(f'{x:.2f}' for x in ratios)}) | "
                      f"{statistics.median(r['period_p99_us'] for r in runs):.0f} | "
                      f"{statistics.median(r['on_time'] for r in runs):.3f} | "

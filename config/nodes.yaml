@@ -14,6 +14,7 @@
     qos_depth: 1000             # realtime: KEEP_LAST depth of the published streams
     diagnostics_period_s: 1.0
     busy_wait_s: 0.0002         # realtime: wait actively the last 0.2 ms before each tick
+    realtime_priority: 50       # realtime: SCHED_FIFO priority of the loop thread (0 = normal scheduling)
     marker_rate_hz: 30.0        # arm_markers per simulated second (0 = none)
     marker_amplification: 10.0  # deflection drawn 10x: 1 cm shows as 10 cm
 /**/controller:

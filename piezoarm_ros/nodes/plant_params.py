@@ -32,6 +32,10 @@ class PlantParams:
     diagnostics_period_s: float = param("wall period of /diagnostics (s)", 1.0, lo=0.01)
     busy_wait_s: float = param("realtime: wait the last this much before each tick actively (s): ticks "
                                "on time at the price of CPU; 0 = sleep only", 0.0002, lo=0.0, hi=0.01)
+    realtime_priority: int = param("realtime: run the loop thread under SCHED_FIFO at this priority once the run "
+                                   "starts (1-99; 0 = normal scheduling): the tick preempts the process's DDS "
+                                   "threads and other programs (needs CAP_SYS_NICE; warns once without it)",
+                                   50, lo=0, hi=99)
     untagged_from: tuple[str, ...] = param("realtime: nodes (/ns/name or name) whose untagged commands are applied "
                                            "while they are the only publishers of piezo_voltages (empty: none; "
                                            "lockstep never applies one)", ())

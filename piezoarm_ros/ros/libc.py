@@ -48,6 +48,26 @@ def set_timer_slack(seconds: float) -> None:
             pass
 
 
+def set_fifo_priority(priority: int) -> str | None:
+    """Linux: run the calling thread under ``SCHED_FIFO`` at ``priority`` (1-99; 0: leave the
+    scheduling as it is); None when done, else why not (one line).
+
+    Only the calling thread changes: threads started before (the DDS middleware's receive and
+    event threads) keep the normal policy, so the loop thread preempts them. The kernel's
+    real-time throttling (``/proc/sys/kernel/sched_rt_runtime_us``) still leaves the other
+    threads a share of every second.
+    """
+    if priority <= 0:
+        return None
+    if not hasattr(os, "sched_setscheduler"):
+        return "SCHED_FIFO is not available on this platform"
+    try:
+        os.sched_setscheduler(0, os.SCHED_FIFO, os.sched_param(priority))
+    except OSError as exc:
+        return f"SCHED_FIFO priority {priority} refused ({exc.strerror}; needs CAP_SYS_NICE or an rtprio limit)"
+    return None
+
+
 def parent_death_signal(signum: int = signal.SIGTERM) -> None:
     """Linux: have the kernel send ``signum`` to the calling process when its parent dies
     (``PR_SET_PDEATHSIG``)."""
