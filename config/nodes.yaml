@@ -24,6 +24,7 @@
     log_modes: 6
     qos_depth: 1000
     diagnostics_period_s: 1.0
+    realtime_priority: 49       # realtime: SCHED_FIFO from the first state on, one below the plant (0 = normal)
 /**/recorder:
   ros__parameters:
     output: ""                  # bag directory (required), e.g. -p output:=runs/demo

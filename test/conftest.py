@@ -24,6 +24,18 @@ TESTBED = REPO / "config" / "testbed.yaml"
 NODES_YAML = REPO / "config" / "nodes.yaml"
 
 
+@pytest.fixture(autouse=True)
+def _no_realtime_policy_left() -> Iterator[None]:
+    """No test leaves this process's thread under a real-time policy (a realtime plant run in
+    the test process raises it while it runs): every process started after would inherit it."""
+    import os
+
+    yield
+    if hasattr(os, "sched_getscheduler"):
+        policy = os.sched_getscheduler(0) & ~getattr(os, "SCHED_RESET_ON_FORK", 0)
+        assert policy not in (os.SCHED_FIFO, os.SCHED_RR), "the test left its thread under SCHED_FIFO/RR"
+
+
 @pytest.fixture
 def ros_domain(monkeypatch: pytest.MonkeyPatch) -> Iterator[int]:
     """A ROS domain id claimed for this test; this process's environment points at it."""

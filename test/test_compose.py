@@ -1,5 +1,5 @@
-"""``piezoarm sim --compose`` (the three nodes in one process on one loop) and the modal plant in
-the stack (``plant: {model: modal, ...}``).
+"""``piezoarm sim --compose`` (the three nodes in one process on one loop, the default for a
+lockstep run) and the modal plant in the stack (``plant: {model: modal, ...}``).
 
 The references are outside the code under test: the three-process run's bag (its payloads byte
 for byte), the full plant's bag read back by the bag reader, the controller's gain from
@@ -58,38 +58,84 @@ def config_with(tmp_path: Path, name: str, **sections: Any) -> Path:
     return path
 
 
+HYBRID = REPO / "config" / "testbed_hybrid.yaml"
+HYBRID_LQG = REPO / "config" / "testbed_hybrid_lqg.yaml"
+CASES = {"patches": (TESTBED, ()),
+         "hybrid": (HYBRID, (f"{NS}/joint_torques",)),
+         "hybrid_lqg": (HYBRID_LQG, (f"{NS}/joint_torques", f"{NS}/measurements", f"{NS}/state_estimate"))}
+"""The cases run both ways: the paper's patches, the hybrid (motors and patches: a second command
+stream) and the hybrid LQG (measurements in, the Kalman filter's estimate out)."""
+
+
+def fixed_weights(base: Path, name: str, source: Path) -> Path:
+    """``source`` with fixed input weights (a design of milliseconds, not seconds: same for both runs)."""
+    text = source.read_text()
+    if "input_weight: auto" in text:
+        text = text.replace("input_weight: auto", "input_weight: fixed")
+    path = base / f"{name}.yaml"
+    path.write_text(text)
+    return path
+
+
 @pytest.fixture(scope="module")
 def runs(tmp_path_factory: pytest.TempPathFactory) -> dict[str, SimResult]:
-    """Lockstep runs of 0.5 s, one after the other: three processes, composed, composed with a
-    modal plant keeping every mode (38 at refine 1)."""
+    """Lockstep runs of 0.5 s, one after the other: each case as three processes and composed
+    (the default for lockstep), and composed with a modal plant keeping every mode (38 at refine 1)."""
     base = tmp_path_factory.mktemp("compose")
     modal = config_with(base, "modal_all", plant={"model": "modal", "modes": 38})
-    return {
-        "processes": run_sim(TESTBED, base / "processes", duration_s=DURATION, log=None, timeout_s=150),
-        "composed": run_sim(TESTBED, base / "composed", duration_s=DURATION, log=None, timeout_s=150, compose=True),
-        "modal": run_sim(modal, base / "modal", duration_s=DURATION, log=None, timeout_s=150, compose=True),
-    }
+    out: dict[str, SimResult] = {}
+    for case, (source, _) in CASES.items():
+        cfg = source if case == "patches" else fixed_weights(base, case, source)
+        out[f"{case} processes"] = run_sim(cfg, base / f"{case}_processes", duration_s=DURATION, log=None,
+                                           timeout_s=150, compose=False)
+        out[f"{case} composed"] = run_sim(cfg, base / f"{case}_composed", duration_s=DURATION, log=None,
+                                          timeout_s=150)  # the default layout of a lockstep run
+    out["modal"] = run_sim(modal, base / "modal", duration_s=DURATION, log=None, timeout_s=150, compose=True)
+    return out
 
 
-def test_composed_bag_equals_the_three_process_bag(runs: dict[str, SimResult]) -> None:
-    """Every data topic and /clock, every message, byte for byte. /diagnostics carries wall-clock
-    measurements (rates, run time), so only its presence and the published counts are compared."""
-    composed, processes = payloads(runs["composed"].out), payloads(runs["processes"].out)
+@pytest.mark.parametrize("case", list(CASES))
+def test_composed_bag_equals_the_three_process_bag(runs: dict[str, SimResult], case: str) -> None:
+    """Every data topic and /clock, every message, byte for byte (the case's own streams too).
+    /diagnostics carries wall-clock measurements (rates, run time), so only its presence and the
+    published counts are compared."""
+    composed_run, processes_run = runs[f"{case} composed"], runs[f"{case} processes"]
+    assert (composed_run.out / "run.json").is_file()
+    composed, processes = payloads(composed_run.out), payloads(processes_run.out)
     assert set(composed) == set(processes)
-    for topic in DATA:
+    for topic in (*DATA, *CASES[case][1]):
         assert len(composed[topic]) == STEPS + 1, topic
         assert composed[topic] == processes[topic], topic
-    assert runs["composed"].exit_codes == {"plant": 0, "controller": 0, "recorder": 0}
-    with BagReader(runs["composed"].out) as reader:
+    assert composed_run.exit_codes == {"plant": 0, "controller": 0, "recorder": 0}
+    with BagReader(composed_run.out) as reader:
         reported = {kv.key: kv.value for m in reader.messages(["/diagnostics"])
                     for s in reader.decode(m).status if s.name.endswith("plant") for kv in s.values}
     assert reported[f"published {NS}/state"] == str(STEPS + 1)
 
 
+def test_a_lockstep_run_is_composed_by_default_and_three_processes_otherwise() -> None:
+    from piezoarm_ros.launch.network import LOOPBACK, Network, Placement
+    from piezoarm_ros.launch.sim import composes
+
+    assert composes("lockstep") and not composes("realtime")
+    assert not composes("lockstep", Network("127.0.0.1"))
+    assert not composes("lockstep", LOOPBACK, remote_controller=True)
+    assert not composes("lockstep", LOOPBACK, placement={"plant": Placement()})
+
+
+def test_compose_is_refused_with_a_network_in_one_line(tmp_path: Path) -> None:
+    from piezoarm_ros.launch.network import Network
+
+    with pytest.raises(ConfigError, match=r"^--compose runs the three nodes in one process on this host: "
+                                          r"not with --interface.*\(use --processes\)$"):
+        run_sim(TESTBED, tmp_path / "x", duration_s=0.01, log=None, compose=True, network=Network("127.0.0.1"))
+    assert not (tmp_path / "x").exists()
+
+
 def test_modal_plant_with_every_mode_equals_the_full_plant(runs: dict[str, SimResult]) -> None:
     """States and tip states to 1e-9 of the topic's largest value; the commands differ by at most
     what the gain makes of the state difference (``|ΔU| <= ‖K‖∞ max|ΔX|``)."""
-    modal, full = runs["modal"].out, runs["processes"].out
+    modal, full = runs["modal"].out, runs["patches processes"].out
     diffs = {}
     for topic in (f"{NS}/state", f"{NS}/tip_state"):
         a, b = arrays(modal, topic), arrays(full, topic)

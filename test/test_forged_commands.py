@@ -57,12 +57,13 @@ def _forge(launcher_pid: int, n_patches: int, stop: threading.Event, sent: list[
     from rclpy.context import Context
     from rclpy.node import Node
 
-    while not (nodes := launched_nodes(launcher_pid)).get("plant") and not stop.is_set():
+    while not (plant := (nodes := launched_nodes(launcher_pid)).get("plant", nodes.get("composed"))) \
+            and not stop.is_set():  # the plant's process: its own, or the composed one (lockstep's default)
         time.sleep(0.02)
     if stop.is_set():
         return
     ctx = Context()
-    rclpy.init(args=[], context=ctx, domain_id=_domain_of(nodes["plant"]))
+    rclpy.init(args=[], context=ctx, domain_id=_domain_of(plant))
     try:
         node = Node("bystander", namespace="/piezoarm", context=ctx)
         pub = node.create_publisher(Float64MultiArray, "piezo_voltages", stream_qos("lockstep"))

@@ -9,6 +9,7 @@ import sys
 import time
 from concurrent.futures import ThreadPoolExecutor
 from pathlib import Path
+from typing import Any
 
 from conftest import REPO
 
@@ -105,3 +106,19 @@ def test_children_started_from_many_threads_at_once_all_start() -> None:
 
     with ThreadPoolExecutor(8) as pool:
         assert list(pool.map(start, range(32))) == [0] * 32
+
+
+def test_a_node_asked_for_its_stacks_prints_every_thread(capsys: Any) -> None:
+    """What the launcher does to a run that did not finish in time, before stopping it."""
+    env = {**os.environ, "PYTHONPATH": str(REPO)}
+    code = "import time\nimport piezoarm_ros.nodes\nprint('up', flush=True)\ntime.sleep(60)\n"
+    proc = NodeProcess("plant", [sys.executable, "-c", code], env, None)
+    try:
+        deadline = time.monotonic() + 30
+        while "up" not in proc.tail and time.monotonic() < deadline:
+            time.sleep(0.02)
+        proc.dump_stacks(settle_s=1.0)
+        assert any("most recent call first" in line for line in proc.tail), list(proc.tail)
+        assert "[plant] " in capsys.readouterr().err  # not forwarded: the tail goes to stderr
+    finally:
+        assert proc.stop() == 0  # SIGINT before the node is up: it ends quietly

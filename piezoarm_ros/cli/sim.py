@@ -1,6 +1,7 @@
 """``piezoarm sim``: plant, controller and recorder, one recorded run
-(:func:`~piezoarm_ros.launch.sim.run_sim`): as three ROS 2 processes (the default, ``--processes``)
-or in one process on one executor (``--compose``)."""
+(:func:`~piezoarm_ros.launch.sim.run_sim`): in one process on one executor (``--compose``, the
+default for lockstep on this host) or as three ROS 2 processes (``--processes``, the default for
+realtime and network runs)."""
 from __future__ import annotations
 
 import argparse
@@ -31,10 +32,10 @@ def register(sub: argparse._SubParsersAction) -> None:
     layout = p.add_mutually_exclusive_group()
     layout.add_argument("--compose", action="store_true", default=None,
                         help="the three nodes in one process on one executor: same topics and bag, a faster "
-                             "lockstep loop")
+                             "lockstep loop (the default for lockstep on this host)")
     layout.add_argument("--processes", dest="compose", action="store_false",
-                        help="the three nodes as three processes (the default: each node scheduled on its "
-                             "own, the recorder niced; what a network run splits)")
+                        help="the three nodes as three processes (the default for realtime and with --interface "
+                             "or --remote-controller: each node scheduled on its own, the recorder niced)")
     p.add_argument("--quiet", action="store_true", help="do not forward the nodes' output")
     p.add_argument("--interface", metavar="ADDR|NAME",
                    help="let DDS use this IPv4 address (or interface) of this host instead of loopback only")
@@ -65,7 +66,7 @@ def cmd_sim(args: argparse.Namespace) -> int:
             log=None if args.quiet else sys.stderr,
             network=Network(args.interface, tuple(args.peers), args.discovery_range),
             remote_controller=args.remote_controller,
-            compose=bool(args.compose),
+            compose=args.compose,
         )
     except KeyboardInterrupt as exc:  # before the run started (the checks, the design): nothing was written
         raise KeyboardInterrupt(str(exc) or f"no bag was written (before the run started; {args.out} untouched)") from None

@@ -27,6 +27,7 @@ from ..errors import NodeFailure
 from ..protocol import DEFAULT_NAMESPACE
 from ..ros.stop import StopRequest, stop_signals
 from .dds import ros_env
+from .interrupts import deferred
 from .lease import DomainLease
 from .process import NodeProcess, node_command
 
@@ -51,21 +52,30 @@ def run_container(node_params: dict[str, dict[str, Any]], params_file: Path | No
     Raises :class:`NodeFailure` when the process exits with an error or ``timeout_s`` (wall s)
     passes; KeyboardInterrupt on Ctrl-C, after the process has stopped and the bag is finished.
     """
-    with DomainLease(domain_id) as lease, stop_signals(StopRequest(interrupt=True)), \
+    # as in launch.sim: a Ctrl-C while the process starts or stops is noted and raised afterwards
+    # (launch/interrupts.py); a second one while the recorder drains does not cut the stop short
+    stop = StopRequest(interrupt=True)
+    with DomainLease(domain_id) as lease, stop_signals(stop), \
             tempfile.TemporaryDirectory(prefix="piezoarm-run-") as run_dir:
-        proc = NodeProcess(CONTAINER, container_command(node_params, params_file), ros_env(lease.domain_id), log,
-                           0, Path(run_dir) / "plant.ready")
-        start = time.monotonic()
+        proc: NodeProcess | None = None
         timed_out = False
         try:
+            with deferred(stop):
+                proc = NodeProcess(CONTAINER, container_command(node_params, params_file), ros_env(lease.domain_id),
+                                   log, 0, Path(run_dir) / "plant.ready")
+            start = time.monotonic()
             while proc.returncode is None:
                 if timeout_s is not None and time.monotonic() - start > timeout_s:
                     timed_out = True
+                    proc.dump_stacks()
                     break
                 time.sleep(0.05)
-            code = proc.stop()
+            with deferred(stop):
+                code = proc.stop()
         except BaseException:  # Ctrl-C: the process stops its nodes in order and finishes the bag
-            proc.stop()
+            stop.interrupt = False
+            if proc is not None:
+                proc.stop()
             raise
         failure = NodeFailure(f"{CONTAINER}: the run did not finish within {timeout_s:g} s") if timed_out else None
         if failure is None and code != 0:

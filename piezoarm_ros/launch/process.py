@@ -24,7 +24,7 @@ from ..ros.libc import LAUNCHER_PID_ENV
 STOP_TIMEOUTS_S = {"plant": (5.0, 3.0), "controller": (5.0, 3.0), "recorder": (30.0, 10.0),
                   "composed": (30.0, 10.0)}
 """Per node: seconds to wait after SIGINT, then after SIGTERM, before SIGKILL."""
-TAIL_LINES = 30
+TAIL_LINES = 300
 
 
 def launched_nodes(launcher_pid: int) -> dict[str, int]:
@@ -152,6 +152,19 @@ class NodeProcess:
         code = self.proc.wait()
         self._reader.join(timeout=2.0)
         return code
+
+    def dump_stacks(self, settle_s: float = 1.0) -> None:
+        """Ask the running node for every thread's Python stack (SIGUSR1: it prints them on its
+        output, forwarded like any line) and give it ``settle_s`` to do so: what a run that did
+        not finish in time was doing."""
+        if self.proc.poll() is None:
+            try:
+                self.proc.send_signal(signal.SIGUSR1)
+                self.proc.wait(timeout=settle_s)
+            except (subprocess.TimeoutExpired, ProcessLookupError):
+                pass
+        if self._sink is None:  # output not forwarded (a quiet run, a test): the stacks still go to stderr
+            print("\n".join(f"[{self.name}] {line}" for line in self.tail), file=sys.stderr, flush=True)
 
     def failure(self, how: str, code: int) -> NodeFailure:
         """A :class:`NodeFailure` naming this node, how it ended and its last error line."""

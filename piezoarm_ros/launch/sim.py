@@ -99,9 +99,10 @@ def run_sim(
     baseline: str | os.PathLike[str] | None = None, params: dict[str, dict[str, Any]] | None = None,
     log: IO[str] | None = sys.stderr, timeout_s: float | None = None, check_design: bool = True,
     network: Network = LOOPBACK, remote_controller: bool = False,
-    placement: Mapping[str, Placement] | None = None, compose: bool = False,
+    placement: Mapping[str, Placement] | None = None, compose: bool | None = None,
 ) -> SimResult:
-    """Run plant, controller and recorder as three processes and record the run into ``out``.
+    """Run plant, controller and recorder and record the run into ``out``: in one process
+    (composed) or as three processes (see ``compose``).
 
     Parameters
     ----------
@@ -139,8 +140,10 @@ def run_sim(
     placement
         Per node, a command prefix and a network of its own (e.g. ``ip netns exec NS``).
     compose
-        Run the three nodes in one process on one executor (:mod:`piezoarm_ros.launch.compose`)
-        instead of three processes: same topics and bag, a faster lockstep loop.
+        True: the three nodes in one process on one executor (:mod:`piezoarm_ros.launch.compose`):
+        same topics and bag, a faster lockstep loop. False: three processes (each node
+        scheduled on its own, the recorder niced; what a network run splits). None (the
+        default): :func:`composes`.
 
     Raises
     ------
@@ -180,6 +183,11 @@ def run_sim(
         node_params[node].update(extra)
     params_file = nodes_params_file()
     t0 = time.monotonic()
+    if compose is None:
+        compose = composes(mode, network, remote_controller, placement)
+    elif compose and (network != LOOPBACK or remote_controller or placement):
+        raise ConfigError("--compose runs the three nodes in one process on this host: not with --interface, "
+                          "--peers, --discovery-range or --remote-controller (use --processes)")
     if compose:  # one process for the three nodes (launch.compose)
         from .compose import run_container
 
@@ -234,6 +242,15 @@ def run_sim(
         wall = time.monotonic() - t0
         _write_run_json(out_dir, Path(node_params["plant"]["run_report"]), wall, log)
     return sim_result(out_dir, cfg, control, baseline, lease.domain_id, codes, wall)
+
+
+def composes(mode: str, network: Network = LOOPBACK, remote_controller: bool = False,
+             placement: Mapping[str, Placement] | None = None) -> bool:
+    """The default layout: composed for a lockstep run on this host alone (its loop is several
+    times faster in one process and the bag is the same, byte for byte: ``bench/RESULTS_compose.md``,
+    ``test/test_compose.py``); three processes for realtime (each node scheduled on its own, the
+    recorder niced below the loop) and for any run that places nodes elsewhere."""
+    return (mode == "lockstep" and network == LOOPBACK and not remote_controller and not placement)
 
 
 def sim_result(out_dir: Path, cfg: Config, control: bool, baseline: str | os.PathLike[str] | None,
@@ -291,6 +308,8 @@ def _wait_for_plant(procs: dict[str, NodeProcess], timeout_s: float | None,
             if log is not None:
                 print(f"[launch] {lost}", file=log, flush=True)
         if timeout_s is not None and time.monotonic() - start > timeout_s:
+            for proc in procs.values():
+                proc.dump_stacks()
             return NodeFailure(f"plant: the run did not finish within {timeout_s:g} s")
         time.sleep(0.05)
     return lost

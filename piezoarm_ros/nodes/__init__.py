@@ -4,7 +4,8 @@ Each module has one Node and a ``main(args=None)`` (the console script of the sa
 ``lib/piezoarm_ros``); the plumbing they share is :mod:`piezoarm_ros.ros`. Importing this
 package does not import rclpy. In a node process the launcher started, it makes a stop that
 comes while the node still imports end the process quietly
-(:func:`~piezoarm_ros.ros.stop.exit_on_early_stop`).
+(:func:`~piezoarm_ros.ros.stop.exit_on_early_stop`), and SIGUSR1 print every thread's Python stack
+(the launcher sends it to a run that did not finish in time, before stopping it).
 """
 from __future__ import annotations
 
@@ -15,6 +16,10 @@ from ..ros.stop import exit_on_early_stop
 
 if launched_by_launcher():  # a node process of `piezoarm sim`, before its heavy imports
     exit_on_early_stop()
+    import faulthandler
+    import signal
+
+    faulthandler.register(signal.SIGUSR1, all_threads=True)  # `kill -USR1 PID`: every thread's stack on stderr
 
 PLANT_RUNNING = "peers matched: running"
 """What the plant logs when its run starts (step 0), for a human reading its log."""

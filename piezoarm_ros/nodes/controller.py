@@ -38,6 +38,7 @@ from ..core.lqr import damping_ratios, design_lqr
 from ..core.model import TORQUE_NAMES
 from ..protocol import DIAGNOSTICS_TOPIC, DIAGNOSTICS_TYPE, MODES, TORQUE_TOPIC, VOLTAGE_TOPIC
 from ..ros.diagnostics import FaultCounter, diagnostic_array, diagnostic_status
+from ..ros.libc import set_fifo_priority
 from ..ros.params import load_model, param
 from ..ros.qos import DIAGNOSTICS_QOS, stream_qos
 from ..ros.spin import PiezoNode, run_node
@@ -55,6 +56,9 @@ class ControllerParams:
     log_modes: int = param("how many closed-loop modes to log after the design", 6, lo=0, hi=1000)
     qos_depth: int = param("realtime: KEEP_LAST depth of piezo_voltages (messages)", 1000, lo=1)
     diagnostics_period_s: float = param("wall period of /diagnostics (s)", 1.0, lo=0.01)
+    realtime_priority: int = param("realtime: run the loop thread under SCHED_FIFO at this priority from the first "
+                                   "state on (1-99; 0 = normal scheduling; one below the plant's by default, so "
+                                   "the plant's tick preempts it)", 49, lo=0, hi=99)
 
 
 class Controller(PiezoNode):
@@ -121,6 +125,10 @@ class Controller(PiezoNode):
         if checked is None:
             return
         tag, x = checked
+        if not self.answered and self.params.mode == "realtime":  # every thread of the node exists by now
+            refused = set_fifo_priority(self.params.realtime_priority)
+            if refused is not None:
+                self.get_logger().warning(f"realtime_priority: {refused}; the loop runs with normal scheduling")
         u = self.feedback.command(tag, x, self.control_enabled)
         m = self._m
         if self._pub_est is not None and tag is not None:

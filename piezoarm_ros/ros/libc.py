@@ -50,10 +50,13 @@ def set_timer_slack(seconds: float) -> None:
 
 def set_fifo_priority(priority: int) -> str | None:
     """Linux: run the calling thread under ``SCHED_FIFO`` at ``priority`` (1-99; 0: leave the
-    scheduling as it is); None when done, else why not (one line).
+    scheduling as it is; a thread already under SCHED_FIFO at this priority or higher keeps its
+    own); None when done, else why not (one line).
 
     Only the calling thread changes: threads started before (the DDS middleware's receive and
-    event threads) keep the normal policy, so the loop thread preempts them. The kernel's
+    event threads) keep the normal policy, so the loop thread preempts them, and processes it
+    starts do not inherit it (a child at real-time priority whose BLAS threads busy-wait for
+    each other can spin forever on two cores). The kernel's
     real-time throttling (``/proc/sys/kernel/sched_rt_runtime_us``) still leaves the other
     threads a share of every second.
     """
@@ -61,11 +64,26 @@ def set_fifo_priority(priority: int) -> str | None:
         return None
     if not hasattr(os, "sched_setscheduler"):
         return "SCHED_FIFO is not available on this platform"
-    try:
-        os.sched_setscheduler(0, os.SCHED_FIFO, os.sched_param(priority))
+    policy = os.sched_getscheduler(0) & ~getattr(os, "SCHED_RESET_ON_FORK", 0)
+    if policy == os.SCHED_FIFO and os.sched_getparam(0).sched_priority >= priority:
+        return None  # already as high (two nodes sharing a thread in a composed process): never lowered
+    try:  # processes started from this thread begin with the normal policy (SCHED_RESET_ON_FORK)
+        os.sched_setscheduler(0, os.SCHED_FIFO | getattr(os, "SCHED_RESET_ON_FORK", 0), os.sched_param(priority))
     except OSError as exc:
         return f"SCHED_FIFO priority {priority} refused ({exc.strerror}; needs CAP_SYS_NICE or an rtprio limit)"
     return None
+
+
+def normal_scheduling() -> None:
+    """Linux: the calling thread back under the normal policy (``SCHED_OTHER``), if a real-time one
+    was set (:func:`set_fifo_priority`): a node that ends in a process that goes on (a test's)
+    must not leave it running at real-time priority, where a busy wait starves the machine."""
+    if hasattr(os, "sched_setscheduler") and os.sched_getscheduler(0) & ~getattr(os, "SCHED_RESET_ON_FORK", 0) in (
+            os.SCHED_FIFO, os.SCHED_RR):
+        try:
+            os.sched_setscheduler(0, os.SCHED_OTHER, os.sched_param(0))
+        except OSError:
+            pass
 
 
 def parent_death_signal(signum: int = signal.SIGTERM) -> None:

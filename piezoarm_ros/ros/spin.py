@@ -29,7 +29,7 @@ from rclpy.signals import SignalHandlerOptions
 from ..errors import ConfigError, PiezoarmError, one_line
 from ..protocol import DEFAULT_NAMESPACE
 from .inputs import TAKE_PER_PASS, DirectInputs, DirectSubscription, RCLError, input_path
-from .libc import follow_launcher
+from .libc import follow_launcher, normal_scheduling
 from .params import declare_params
 from .stop import StopRequest, stop_signals
 
@@ -76,7 +76,8 @@ class PiezoNode(Node):
         return self.inputs.subscribe(self, msg_type, topic, qos, callback, with_info=with_info)
 
     def destroy_node(self) -> None:
-        """Destroy the direct subscriptions, then the node."""
+        """Destroy the direct subscriptions, then the node; the thread back under normal scheduling."""
+        normal_scheduling()
         self.inputs.destroy()
         super().destroy_node()
 
@@ -141,7 +142,10 @@ class PiezoNode(Node):
     def close(self) -> None:
         """Called once before ``destroy_node()``: waits (at most :data:`ACK_TIMEOUT_S` per
         publisher) until every reliable subscriber has acknowledged what was published, so a
-        lagging recorder still gets the end of the run. Nodes holding files extend this."""
+        lagging recorder still gets the end of the run. Nodes holding files extend this.
+
+        A realtime loop's thread goes back under normal scheduling first: the run is over."""
+        normal_scheduling()
         from concurrent.futures import ThreadPoolExecutor
 
         pubs = [pub for pub in self.publishers if pub.get_subscription_count() > 0]
