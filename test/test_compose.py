@@ -105,6 +105,7 @@ def test_composed_bag_equals_the_three_process_bag(runs: dict[str, SimResult], c
     assert set(composed) == set(processes)
     for topic in (*DATA, *CASES[case][1]):
         assert len(composed[topic]) == STEPS + 1, topic
+    for topic in set(composed) - {"/diagnostics"}:  # the markers too (payloads of any length)
         assert composed[topic] == processes[topic], topic
     assert composed_run.exit_codes == {"plant": 0, "controller": 0, "recorder": 0}
     with BagReader(composed_run.out) as reader:

@@ -26,8 +26,8 @@ from std_msgs.msg import Float64MultiArray, MultiArrayDimension  # noqa: E402
 from piezoarm_ros.launch.process import launched_nodes  # noqa: E402
 from piezoarm_ros.ros.qos import stream_qos  # noqa: E402
 
-DURATION = "1.5"
-SETTLE_S = 2.5
+DURATION = "3"
+SETTLE_S = 5.0
 """The attacked run's plant waits this long (wall s) after its peers matched: the bystander has
 matched too by then, so its commands reach the plant for the whole run."""
 

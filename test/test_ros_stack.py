@@ -265,13 +265,16 @@ def test_recorder_stopped_mid_run_leaves_a_complete_bag(sig: int, start_node: An
         assert {c.topic: c.msgcount for c in reader.connections} == printed
 
 
-def test_a_failing_node_is_named(tmp_path: Path) -> None:
+@pytest.mark.parametrize("compose, named", [
+    (False, r"^controller ended before the plant finished: exited with code 2: .*parameter mode: 'bogus' is not allowed"),
+    (True, r"^composed exited with code 2: .*controller: parameter mode: 'bogus' is not allowed"),
+])
+def test_a_failing_node_is_named(tmp_path: Path, compose: bool, named: str) -> None:
     from piezoarm_ros.errors import NodeFailure
 
-    with pytest.raises(NodeFailure, match=r"^controller ended before the plant finished: exited with code 2: "
-                                          r".*parameter mode: 'bogus' is not allowed"):
+    with pytest.raises(NodeFailure, match=named):
         run_sim(TESTBED, tmp_path / "bag", duration_s=1.0, params={"controller": {"mode": "bogus"}}, log=None,
-                timeout_s=120)
+                timeout_s=120, compose=compose)
 
 
 def test_ctrl_c_stops_every_node_finishes_the_bag_and_exits_130(ros_env: dict[str, str], tmp_path: Path) -> None:

@@ -35,13 +35,19 @@ def test_a_second_sim_with_the_same_out_is_refused_and_the_first_finishes(piezoa
         assert reader.topics["/piezoarm/state"].message_count == 1001
 
 
-def test_a_bag_never_created_is_not_advised_for_recovery(piezoarm_cli: Any, tmp_path: Path) -> None:
+@pytest.mark.parametrize("layout, failed", [
+    ("--processes", "piezoarm sim: error: recorder ended before the plant finished"),
+    ("--compose", "piezoarm sim: error: composed exited with code 2: "),
+])
+def test_a_bag_never_created_is_not_advised_for_recovery(piezoarm_cli: Any, tmp_path: Path, layout: str,
+                                                         failed: str) -> None:
     out = tmp_path / "never"
-    res = piezoarm_cli("sim", "--config", str(TESTBED), "--duration", "0.5", "--quiet",
+    res = piezoarm_cli("sim", layout, "--config", str(TESTBED), "--duration", "0.5", "--quiet",
                        "--param", "recorder.flush_period_s=-1", "--out", str(out))
     assert res.returncode == 4, res.stderr
     last = res.stderr.strip().splitlines()[-1]
-    assert last.startswith("piezoarm sim: error: recorder ended before the plant finished"), res.stderr
+    assert last.startswith(failed), res.stderr
+    assert "recorder" in last and "parameter flush_period_s: -1 is not allowed" in last
     assert "no bag was written" in last and "recover" not in last
     assert not out.exists()
     assert "Traceback" not in res.stderr

@@ -16,7 +16,6 @@ gets its own scheduling (and the recorder its nice value), and it can be split a
 """
 from __future__ import annotations
 
-import os
 import sys
 import tempfile
 import time
@@ -81,8 +80,5 @@ def run_container(node_params: dict[str, dict[str, Any]], params_file: Path | No
         if failure is None and code != 0:
             failure = proc.failure("", code)
         if failure is not None:
-            if not (out_dir / "metadata.yaml").is_file():
-                failure = NodeFailure(f"{failure}; the bag is incomplete: `piezoarm bag recover {os.fspath(out_dir)}` "
-                                      "completes it up to the recorder's last flush")
-            raise failure
+            raise failure  # the caller says what became of the bag (launch/outcome.py)
     return lease.domain_id, {node: code for node in ("plant", "controller", "recorder")}

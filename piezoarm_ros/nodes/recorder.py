@@ -50,6 +50,18 @@ from ..ros.spin import PiezoNode, run_node
 GLOBAL_TOPICS = (CLOCK_TOPIC, DIAGNOSTICS_TOPIC)
 
 
+def aligned_payload(data: bytes) -> bytes:
+    """``data`` zero-padded to a multiple of 4 bytes, as it arrives from another process.
+
+    Fast DDS rounds a serialized payload up to a multiple of 4 bytes on the wire, but a message
+    taken from a publisher of the same participant (a composed process) arrives unpadded: the
+    recorded bytes would then depend on the process layout (a ``DiagnosticArray`` or
+    ``MarkerArray`` of 1,138 bytes arrives as 1,140 from another process). Padding here makes the
+    bag the same for both; every CDR reader ignores the trailing zeros.
+    """
+    return bytes(data) + b"\0" * (-len(data) % 4)
+
+
 @dataclass(frozen=True)
 class RecorderParams:
     """Parameters of the recorder node (all read-only)."""
@@ -162,6 +174,8 @@ class Recorder(PiezoNode):
 
     def _on_message(self, topic: str, data: bytes, info: dict[str, Any]) -> None:
         received = info.get("received_timestamp") or time.time_ns()
+        if len(data) % 4:
+            data = aligned_payload(data)
         self._batch.append((received, topic, data, info.get("source_timestamp") or received))
 
     def _write_in_sim_time(self, final: bool) -> None:

@@ -144,6 +144,16 @@ class ComposedLoop:
         self._dispatch()
 
 
+def _named(exc: PiezoarmError, node_name: str) -> PiezoarmError:
+    """``exc`` with the node's name in front of its message (same class and exit code)."""
+    try:
+        named = type(exc)(f"{node_name}: {exc}")
+    except TypeError:  # a class with another constructor: the base class, the same exit code
+        named = PiezoarmError(f"{node_name}: {exc}")
+        named.exit_code = exc.exit_code
+    return named
+
+
 def _stop(nodes: list[PiezoNode], executor: Any, stop: StopRequest, log: Callable[[str], None]) -> int:
     """Stop ``nodes`` (stop order): each one not finished is told (its ``on_stop_requested``),
     then closed and destroyed before the next one is told; the exit code."""
@@ -199,6 +209,8 @@ def run_composed(name: str, factories: Sequence[tuple[str, NodeFactory]], args: 
                     node = factory(context)
                 except RCLError as exc:
                     raise type(ros_arguments_error(exc))(f"{node_name}: {ros_arguments_error(exc)}") from None
+                except PiezoarmError as exc:  # which of the process's nodes refused its configuration
+                    raise _named(exc, node_name) from None
                 finally:
                     rclpy.logging.set_logger_level("rcl", rclpy.logging.LoggingSeverity.UNSET)
                 nodes.append(node)
