@@ -32,7 +32,10 @@ def _no_realtime_policy_left() -> Iterator[None]:
 
     yield
     if hasattr(os, "sched_getscheduler"):
+        from piezoarm_ros.ros.libc import normal_scheduling
+
         policy = os.sched_getscheduler(0) & ~getattr(os, "SCHED_RESET_ON_FORK", 0)
+        normal_scheduling()  # the next tests run normally either way
         assert policy not in (os.SCHED_FIFO, os.SCHED_RR), "the test left its thread under SCHED_FIFO/RR"
 
 

@@ -43,7 +43,9 @@ def test_every_command_of_a_flood_is_counted(ros_context: Any, monkeypatch: pyte
     from rclpy.node import Node
 
     monkeypatch.setenv(INPUT_PATH_ENV, path)
-    values = {"config": str(TESTBED), "mode": "realtime", "settle_s": 0.0, "diagnostics_period_s": 0.1}
+    # realtime_priority 0: the plant runs in the test's own thread, beside the flooding thread
+    values = {"config": str(TESTBED), "mode": "realtime", "settle_s": 0.0, "diagnostics_period_s": 0.1,
+              "realtime_priority": 0}
     plant = Plant(context=ros_context, parameter_overrides=[Parameter(k, value=v) for k, v in values.items()])
     plant.housekeeping_s = 0.0
     assert plant.inputs.path == path

@@ -247,7 +247,8 @@ def test_realtime_torque_watchdog_zero_torques_while_silent_voltages_go_on(
 
     path, model, _ = hybrid
     m = model.n_patches
-    values = {"config": str(path), "mode": "realtime", "settle_s": 0.0, "duration_s": 1.2}
+    values = {"config": str(path), "mode": "realtime", "settle_s": 0.0, "duration_s": 1.2,
+              "realtime_priority": 0}  # the plant runs in the test's own thread
     plant = Plant(context=ros_context, parameter_overrides=[Parameter(k, value=v) for k, v in values.items()])
     plant.housekeeping_s = 0.0
     volts, taus = np.full(m, 100.0), np.array([50.0, -60.0])

@@ -66,7 +66,8 @@ DATA_TOPICS = ("state", "tip_state", "joint_states")
 
 def realtime_plant(ctx: Any, **params: Any) -> Plant:
     """A realtime plant in ``ctx`` on the testbed, starting as soon as its peers match."""
-    values = {"config": str(TESTBED), "mode": "realtime", "settle_s": 0.0, **params}
+    # realtime_priority 0: the plant runs in the test's own thread, with the test's nodes
+    values = {"config": str(TESTBED), "mode": "realtime", "settle_s": 0.0, "realtime_priority": 0, **params}
     plant = Plant(context=ctx, parameter_overrides=[Parameter(k, value=v) for k, v in values.items()])
     # the test's own nodes share the plant's executor: let it run on every pass of the plant's
     # loop (a node process runs it every 5 ms; here it also carries the test's subscriptions)
