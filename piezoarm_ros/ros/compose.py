@@ -5,10 +5,9 @@ The nodes still talk over their topics (same names, QoS and CDR bytes, so every 
 tool works unchanged); what changes is the loop. Instead of one :func:`~.spin.spin_until_deadline`
 per process, :class:`ComposedLoop` drives all of them:
 
-- one executor holds every node (timers, parameter services), run once without waiting when
-  the earliest timer of any node is due, and at least every :data:`SERVICE_PERIOD_S` (parameter
-  services, graph events): not at a fixed short period, since a ``spin_once`` costs about as
-  much as several lockstep steps;
+- one executor holds every node (timers, parameter services), run once without waiting every
+  ``housekeeping_s`` (running it only when a timer is due, at least every 50 ms, was tried and
+  measured slower: ``bench/RESULTS_compose.md``);
 - the direct inputs of the *eager* nodes (``batch_period_s == 0``: plant, controller) are taken
   as they arrive, and waited on in **one** rcl wait set over all of them (private path; the
   shared executor on the public path); a message one node publishes is taken by the other in
@@ -41,30 +40,10 @@ from rclpy.signals import SignalHandlerOptions
 from ..errors import PiezoarmError
 from .inputs import RCLError, _rclpy
 from .libc import follow_launcher
-from .spin import PiezoNode, make_executor, ros_arguments_error
+from .spin import HOUSEKEEPING_S, PiezoNode, make_executor, ros_arguments_error
 from .stop import StopRequest, stop_signals
 
 NodeFactory = Callable[[Context], PiezoNode]
-
-SERVICE_PERIOD_S = 0.05
-"""The longest a composed process goes without running its executor (s): the latency of a
-parameter service call or a graph event."""
-
-
-def next_housekeeping(nodes: Sequence[PiezoNode], now: float) -> float:
-    """When the executor must run next (``perf_counter`` s): the earliest timer of any node is
-    due, at the latest :data:`SERVICE_PERIOD_S` after ``now``. A timer on simulated time
-    (``use_sim_time``) reports its remaining simulated time; the cap bounds what that misjudges."""
-    due = now + SERVICE_PERIOD_S
-    for node in nodes:
-        for timer in node.timers:
-            try:
-                left_ns = timer.time_until_next_call()
-            except Exception:  # noqa: BLE001 -- a timer destroyed meanwhile: no deadline of its own
-                continue
-            if left_ns is not None:
-                due = min(due, now + max(left_ns, 0) * 1e-9)
-    return due
 
 
 class ComposedLoop:
@@ -77,6 +56,7 @@ class ComposedLoop:
         self.eager = [n for n in self.nodes if n.batch_period_s <= 0]
         self.batched = [n for n in self.nodes if n.batch_period_s > 0]
         self._batch_due = [-math.inf] * len(self.batched)
+        self.housekeeping_s = min((n.housekeeping_s for n in self.nodes), default=HOUSEKEEPING_S)
         self._housekeeping_due = -math.inf
         self._wait_set: Any = None
         self._handles: list[Any] = []
@@ -116,9 +96,9 @@ class ComposedLoop:
         next input, batch, housekeeping or deadline, whichever comes first."""
         now = time.perf_counter()
         if now >= self._housekeeping_due:
+            self._housekeeping_due = now + self.housekeeping_s
             self.executor.spin_once(timeout_sec=0.0)
             now = time.perf_counter()
-            self._housekeeping_due = next_housekeeping(self.nodes, now)
         if self.batched:
             self._take_batches(now)
         if self._dispatch():
