@@ -30,13 +30,12 @@ def _no_realtime_policy_left() -> Iterator[None]:
     the test process raises it while it runs): every process started after would inherit it."""
     import os
 
-    yield
-    if hasattr(os, "sched_getscheduler"):
-        from piezoarm_ros.ros.libc import normal_scheduling
+    from piezoarm_ros.ros.libc import normal_scheduling, thread_policy
 
-        policy = os.sched_getscheduler(0) & ~getattr(os, "SCHED_RESET_ON_FORK", 0)
-        normal_scheduling()  # the next tests run normally either way
-        assert policy not in (os.SCHED_FIFO, os.SCHED_RR), "the test left its thread under SCHED_FIFO/RR"
+    yield
+    policy = thread_policy()
+    normal_scheduling()  # the next tests run normally either way
+    assert policy is None or policy not in (os.SCHED_FIFO, os.SCHED_RR), "the test left its thread under SCHED_FIFO/RR"
 
 
 @pytest.fixture

@@ -185,7 +185,7 @@ def run_sim(
     t0 = time.monotonic()
     if compose is None:
         compose = composes(mode, network, remote_controller, placement)
-    elif compose and (network != LOOPBACK or remote_controller or placement):
+    elif compose and not _on_this_host(network, remote_controller, placement):
         raise ConfigError("--compose runs the three nodes in one process on this host: not with --interface, "
                           "--peers, --discovery-range or --remote-controller (use --processes)")
     if compose:  # one process for the three nodes (launch.compose)
@@ -250,7 +250,12 @@ def composes(mode: str, network: Network = LOOPBACK, remote_controller: bool = F
     times faster in one process and the bag is the same, byte for byte: ``bench/RESULTS_compose.md``,
     ``test/test_compose.py``); three processes for realtime (each node scheduled on its own, the
     recorder niced below the loop) and for any run that places nodes elsewhere."""
-    return (mode == "lockstep" and network == LOOPBACK and not remote_controller and not placement)
+    return mode == "lockstep" and _on_this_host(network, remote_controller, placement)
+
+
+def _on_this_host(network: Network, remote_controller: bool, placement: Mapping[str, Placement] | None) -> bool:
+    """Every node runs here, on loopback: nothing to split across hosts or namespaces."""
+    return network == LOOPBACK and not remote_controller and not placement
 
 
 def sim_result(out_dir: Path, cfg: Config, control: bool, baseline: str | os.PathLike[str] | None,

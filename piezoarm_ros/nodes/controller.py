@@ -38,7 +38,6 @@ from ..core.lqr import damping_ratios, design_lqr
 from ..core.model import TORQUE_NAMES
 from ..protocol import DIAGNOSTICS_TOPIC, DIAGNOSTICS_TYPE, MODES, TORQUE_TOPIC, VOLTAGE_TOPIC
 from ..ros.diagnostics import FaultCounter, diagnostic_array, diagnostic_status
-from ..ros.libc import set_fifo_priority
 from ..ros.params import load_model, param
 from ..ros.qos import DIAGNOSTICS_QOS, stream_qos
 from ..ros.spin import PiezoNode, run_node
@@ -126,9 +125,7 @@ class Controller(PiezoNode):
             return
         tag, x = checked
         if not self.answered and self.params.mode == "realtime":  # every thread of the node exists by now
-            refused = set_fifo_priority(self.params.realtime_priority)
-            if refused is not None:
-                self.get_logger().warning(f"realtime_priority: {refused}; the loop runs with normal scheduling")
+            self.raise_loop_priority(self.params.realtime_priority)
         u = self.feedback.command(tag, x, self.control_enabled)
         m = self._m
         if self._pub_est is not None and tag is not None:

@@ -50,7 +50,7 @@ from ..protocol import (
 from ..ros.markers import MarkerStream
 from ..ros.simtime import run_report
 from ..ros.diagnostics import FaultCounter, Histogram
-from ..ros.libc import set_fifo_priority, set_timer_slack
+from ..ros.libc import set_timer_slack
 from ..ros.params import load_model
 from ..ros.senders import UntaggedSenders
 from ..ros.qos import DIAGNOSTICS_QOS, stream_qos
@@ -222,9 +222,7 @@ class Plant(PlantDiagnostics, PiezoNode):
             self._publish_step()
         else:
             set_timer_slack(1e-6)
-            refused = set_fifo_priority(self.params.realtime_priority)
-            if refused is not None:
-                self.get_logger().warning(f"realtime_priority: {refused}; the loop runs with normal scheduling")
+            self.raise_loop_priority(self.params.realtime_priority)
             self._t0 = time.perf_counter()
             self._next_due = self._t0 + self.dt
 

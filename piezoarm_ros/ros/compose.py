@@ -187,9 +187,9 @@ def run_composed(name: str, factories: Sequence[tuple[str, NodeFactory]], args: 
                 rclpy.logging.set_logger_level("rcl", rclpy.logging.LoggingSeverity.FATAL)
                 try:
                     node = factory(context)
-                except RCLError as exc:
-                    raise type(ros_arguments_error(exc))(f"{node_name}: {ros_arguments_error(exc)}") from None
-                except PiezoarmError as exc:  # which of the process's nodes refused its configuration
+                except RCLError as exc:  # which of the process's nodes refused its command line ...
+                    raise _named(ros_arguments_error(exc), node_name) from None
+                except PiezoarmError as exc:  # ... or its configuration
                     raise _named(exc, node_name) from None
                 finally:
                     rclpy.logging.set_logger_level("rcl", rclpy.logging.LoggingSeverity.UNSET)

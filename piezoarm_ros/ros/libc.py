@@ -11,6 +11,7 @@ LAUNCHER_PID_ENV = "PIEZOARM_LAUNCHER_PID"
 that process dies (:func:`follow_launcher`)."""
 
 _LIBC: Any = None
+_RESET_ON_FORK = getattr(os, "SCHED_RESET_ON_FORK", 0)
 
 
 def _libc() -> Any:
@@ -64,22 +65,29 @@ def set_fifo_priority(priority: int) -> str | None:
         return None
     if not hasattr(os, "sched_setscheduler"):
         return "SCHED_FIFO is not available on this platform"
-    policy = os.sched_getscheduler(0) & ~getattr(os, "SCHED_RESET_ON_FORK", 0)
-    if policy == os.SCHED_FIFO and os.sched_getparam(0).sched_priority >= priority:
+    if thread_policy() == os.SCHED_FIFO and os.sched_getparam(0).sched_priority >= priority:
         return None  # already as high (two nodes sharing a thread in a composed process): never lowered
     try:  # processes started from this thread begin with the normal policy (SCHED_RESET_ON_FORK)
-        os.sched_setscheduler(0, os.SCHED_FIFO | getattr(os, "SCHED_RESET_ON_FORK", 0), os.sched_param(priority))
+        os.sched_setscheduler(0, os.SCHED_FIFO | _RESET_ON_FORK, os.sched_param(priority))
     except OSError as exc:
         return f"SCHED_FIFO priority {priority} refused ({exc.strerror}; needs CAP_SYS_NICE or an rtprio limit)"
     return None
+
+
+def thread_policy() -> int | None:
+    """The calling thread's scheduling policy (``os.SCHED_*``, without the reset-on-fork flag);
+    None where there is no ``sched_getscheduler``."""
+    if not hasattr(os, "sched_getscheduler"):
+        return None
+    return os.sched_getscheduler(0) & ~_RESET_ON_FORK
 
 
 def normal_scheduling() -> None:
     """Linux: the calling thread back under the normal policy (``SCHED_OTHER``), if a real-time one
     was set (:func:`set_fifo_priority`): a node that ends in a process that goes on (a test's)
     must not leave it running at real-time priority, where a busy wait starves the machine."""
-    if hasattr(os, "sched_setscheduler") and os.sched_getscheduler(0) & ~getattr(os, "SCHED_RESET_ON_FORK", 0) in (
-            os.SCHED_FIFO, os.SCHED_RR):
+    policy = thread_policy()
+    if policy is not None and policy in (os.SCHED_FIFO, os.SCHED_RR):
         try:
             os.sched_setscheduler(0, os.SCHED_OTHER, os.sched_param(0))
         except OSError:
@@ -96,10 +104,16 @@ def parent_death_signal(signum: int = signal.SIGTERM) -> None:
             pass
 
 
+def _launcher_pid() -> int | None:
+    """The launcher's process id from :data:`LAUNCHER_PID_ENV` (None: not a launched node)."""
+    launcher = os.environ.get(LAUNCHER_PID_ENV, "")
+    return int(launcher) if launcher.isdigit() else None
+
+
 def launched_by_launcher() -> bool:
     """This process is a node the launcher started and still runs under (its direct child)."""
-    launcher = os.environ.get(LAUNCHER_PID_ENV, "")
-    return launcher.isdigit() and os.getppid() == int(launcher)
+    launcher = _launcher_pid()
+    return launcher is not None and os.getppid() == launcher
 
 
 def follow_launcher() -> None:
@@ -112,9 +126,9 @@ def follow_launcher() -> None:
     code (loading libc through ctypes) before exec waits for that lock forever, and the
     launcher with it (``subprocess`` waits for the exec).
     """
-    launcher = os.environ.get(LAUNCHER_PID_ENV, "")
-    if not launcher.isdigit():
+    launcher = _launcher_pid()
+    if launcher is None:
         return
     parent_death_signal(signal.SIGTERM)
-    if os.getppid() != int(launcher):
+    if os.getppid() != launcher:
         os.kill(os.getpid(), signal.SIGTERM)

@@ -29,7 +29,7 @@ from rclpy.signals import SignalHandlerOptions
 from ..errors import ConfigError, PiezoarmError, one_line
 from ..protocol import DEFAULT_NAMESPACE
 from .inputs import TAKE_PER_PASS, DirectInputs, DirectSubscription, RCLError, input_path
-from .libc import follow_launcher, normal_scheduling
+from .libc import follow_launcher, normal_scheduling, set_fifo_priority
 from .params import declare_params
 from .stop import StopRequest, stop_signals
 
@@ -92,6 +92,14 @@ class PiezoNode(Node):
         """Called after a batch of this node's inputs was taken (a composed process, see
         :attr:`batch_period_s`); the recorder writes the batch here."""
 
+    def raise_loop_priority(self, priority: int) -> None:
+        """The calling thread (the node's loop) under SCHED_FIFO at ``priority``
+        (:func:`~.libc.set_fifo_priority`; 0: as it is); one warning where that is refused.
+        Back to normal scheduling in :meth:`destroy_node`."""
+        refused = set_fifo_priority(priority)
+        if refused is not None:
+            self.get_logger().warning(f"realtime_priority: {refused}; the loop runs with normal scheduling")
+
     def spin_pass(self, executor: Any) -> None:
         """One pass of the node's spin loop (default: :func:`spin_until_deadline`)."""
         spin_until_deadline(self, executor)
@@ -142,10 +150,7 @@ class PiezoNode(Node):
     def close(self) -> None:
         """Called once before ``destroy_node()``: waits (at most :data:`ACK_TIMEOUT_S` per
         publisher) until every reliable subscriber has acknowledged what was published, so a
-        lagging recorder still gets the end of the run. Nodes holding files extend this.
-
-        A realtime loop's thread goes back under normal scheduling first: the run is over."""
-        normal_scheduling()
+        lagging recorder still gets the end of the run. Nodes holding files extend this."""
         from concurrent.futures import ThreadPoolExecutor
 
         pubs = [pub for pub in self.publishers if pub.get_subscription_count() > 0]
