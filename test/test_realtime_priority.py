@@ -1,6 +1,7 @@
-"""The realtime plant's and controller's loop threads under ``SCHED_FIFO`` (``realtime_priority``), read back from
-the kernel (``/proc/PID/stat``, ``sched_getscheduler``), and the one warning where the policy
-is refused (the process started without ``CAP_SYS_NICE`` by ``setpriv``)."""
+"""The realtime plant's and controller's loop threads under ``SCHED_FIFO`` (``realtime_priority``) and their
+DDS threads below them (``middleware_priority``), read back from the kernel (``/proc/PID/stat``,
+``sched_getscheduler``), and the one warning where the policy is refused (the process started
+without ``CAP_SYS_NICE`` by ``setpriv``)."""
 from __future__ import annotations
 
 import os
@@ -43,26 +44,64 @@ def test_set_fifo_priority_is_what_the_kernel_reports() -> None:
     assert done.returncode == 0, done.stderr
 
 
+def test_set_other_threads_fifo_raises_the_other_threads_and_normal_scheduling_undoes_it() -> None:
+    code = ("import os, threading\nfrom piezoarm_ros.ros.libc import normal_scheduling, set_other_threads_fifo\n"
+            "ready, done, tids = threading.Event(), threading.Event(), []\n"
+            "def worker():\n    tids.append(threading.get_native_id()); ready.set(); done.wait()\n"
+            "t = threading.Thread(target=worker); t.start(); ready.wait()\n"
+            "assert set_other_threads_fifo(12) is None\n"
+            "assert os.sched_getscheduler(tids[0]) == os.SCHED_FIFO | os.SCHED_RESET_ON_FORK\n"
+            "assert os.sched_getparam(tids[0]).sched_priority == 12\n"
+            "assert os.sched_getscheduler(0) == os.SCHED_OTHER  # the calling thread is not one of them\n"
+            "normal_scheduling()\n"
+            "assert os.sched_getscheduler(tids[0]) == os.SCHED_OTHER\n"
+            "done.set(); t.join()\n")
+    done = subprocess.run([sys.executable, "-c", code], cwd=REPO, capture_output=True, text=True, timeout=60)
+    assert done.returncode == 0, done.stderr
+
+
 pytest.importorskip("rclpy")
 
 
-def test_the_realtime_plant_ticks_under_sched_fifo_and_its_other_threads_do_not(
+def _dds_threads(pid: int) -> dict[int, tuple[int, int]]:
+    """The policies of the process's Fast DDS threads (named ``dds.*`` by Fast DDS)."""
+    return {int(t.name): _policy(int(t.name)) for t in Path(f"/proc/{pid}/task").iterdir()
+            if (t / "comm").read_text().startswith("dds.")}
+
+
+def test_the_realtime_loops_tick_under_sched_fifo_with_their_dds_threads_below(
         piezoarm_background: Any, tmp_path: Path) -> None:
     run = piezoarm_background("sim", "--config", str(TESTBED), "--duration", "3", "--mode", "realtime",
-                              "--param", "plant.realtime_priority=33", "--out", str(tmp_path / "rt"))
+                              "--param", "plant.realtime_priority=33", "--param", "plant.middleware_priority=21",
+                              "--out", str(tmp_path / "rt"))
     run.wait_for("peers matched: running")
-    plant = launched_nodes(run.proc.pid)["plant"]
+    nodes = launched_nodes(run.proc.pid)
+    expected = {nodes["plant"]: ((SCHED_FIFO, 33), (SCHED_FIFO, 21)),  # the plant's loop and its DDS threads
+                nodes["controller"]: ((SCHED_FIFO, 49), (SCHED_FIFO, 40))}  # the controller's: the defaults
+
+    def seen() -> dict[int, tuple[tuple[int, int], set[tuple[int, int]]]]:
+        return {pid: (_policy(pid), set(_dds_threads(pid).values())) for pid in expected}
+
     deadline = time.monotonic() + 5
-    while _policy(plant) != (SCHED_FIFO, 33) and time.monotonic() < deadline:
+    while any(s != (loop, {dds}) for s, (loop, dds) in zip(seen().values(), expected.values())) \
+            and time.monotonic() < deadline:
         time.sleep(0.05)
-    assert _policy(plant) == (SCHED_FIFO, 33)  # the main thread: the loop
-    others = [int(t.name) for t in Path(f"/proc/{plant}/task").iterdir() if int(t.name) != plant]
-    assert others and all(_policy(t)[0] != SCHED_FIFO for t in others)  # DDS threads keep the normal policy
-    controller = launched_nodes(run.proc.pid)["controller"]
-    assert _policy(controller) == (SCHED_FIFO, 49)  # the controller's loop, one below the plant by default
+    assert seen() == {pid: (loop, {dds}) for pid, (loop, dds) in expected.items()}
     code, _, err = run.finish()
     assert code == 0, err
-    assert "realtime_priority" not in err
+    assert "priority" not in err
+
+
+def test_a_middleware_priority_not_below_the_loop_is_refused_in_one_line(ros_env: dict[str, str],
+                                                                        tmp_path: Path) -> None:
+    cmd = [sys.executable, "-m", "piezoarm_ros.cli", "sim", "--config", str(TESTBED), "--duration", "1",
+           "--mode", "realtime", "--param", "plant.middleware_priority=50", "--out", str(tmp_path / "rt")]
+    done = subprocess.run(cmd, cwd=REPO, env=ros_env, capture_output=True, text=True, timeout=120)
+    assert done.returncode == 4, done.stderr  # a node failed: the launcher's code; the node's own is 2
+    last = done.stderr.strip().splitlines()[-1]
+    assert last.startswith("piezoarm sim: error: plant exited with code 2: "), done.stderr
+    assert "parameter middleware_priority: 50 is not below realtime_priority 50 (allowed: 0 to 49" in last
+    assert "Traceback" not in done.stderr
 
 
 @pytest.mark.skipif(shutil.which("setpriv") is None or os.geteuid() != 0, reason="needs setpriv, as root")

@@ -40,7 +40,7 @@ from ..protocol import DIAGNOSTICS_TOPIC, DIAGNOSTICS_TYPE, MODES, TORQUE_TOPIC,
 from ..ros.diagnostics import FaultCounter, diagnostic_array, diagnostic_status
 from ..ros.params import load_model, param
 from ..ros.qos import DIAGNOSTICS_QOS, stream_qos
-from ..ros.spin import PiezoNode, run_node
+from ..ros.spin import PiezoNode, check_priorities, run_node
 from ..ros.wire import ArrayWire, as_doubles, decode_checked, float_array, set_step, zero_padded
 from .feedback import make_feedback
 
@@ -58,6 +58,9 @@ class ControllerParams:
     realtime_priority: int = param("realtime: run the loop thread under SCHED_FIFO at this priority from the first "
                                    "state on (1-99; 0 = normal scheduling; one below the plant's by default, so "
                                    "the plant's tick preempts it)", 49, lo=0, hi=99)
+    middleware_priority: int = param("realtime: with realtime_priority, the process's other threads (the DDS "
+                                     "middleware's, the executor's) under SCHED_FIFO at this priority, below "
+                                     "the loop's (0 = they keep normal scheduling)", 40, lo=0, hi=98)
 
 
 class Controller(PiezoNode):
@@ -69,6 +72,7 @@ class Controller(PiezoNode):
         """``kwargs``: rclpy Node's (``context``, ``namespace``, ``parameter_overrides``)."""
         super().__init__("controller", **kwargs)
         p = self.params
+        check_priorities(p)
         cfg, model = load_model(p.config)
         self.design = design = design_lqr(model)
         self.feedback = feedback = make_feedback(model, design)  # u = [e; tau_s, tau_e] from state or estimate
@@ -125,7 +129,7 @@ class Controller(PiezoNode):
             return
         tag, x = checked
         if not self.answered and self.params.mode == "realtime":  # every thread of the node exists by now
-            self.raise_loop_priority(self.params.realtime_priority)
+            self.raise_loop_priority(self.params.realtime_priority, self.params.middleware_priority)
         u = self.feedback.command(tag, x, self.control_enabled)
         m = self._m
         if self._pub_est is not None and tag is not None:

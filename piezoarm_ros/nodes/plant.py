@@ -54,7 +54,7 @@ from ..ros.libc import set_timer_slack
 from ..ros.params import load_model
 from ..ros.senders import UntaggedSenders
 from ..ros.qos import DIAGNOSTICS_QOS, stream_qos
-from ..ros.spin import PiezoNode, run_node
+from ..ros.spin import PiezoNode, check_priorities, run_node
 from ..ros.wire import ArrayWire, ClockWire, JointStateWire, aligned, aligned_empty, decode_checked, stamp
 
 RING = 4096  # publish times kept for round-trip matching (steps)
@@ -70,6 +70,7 @@ class Plant(PlantDiagnostics, PiezoNode):
         """``kwargs``: rclpy Node's (``context``, ``namespace``, ``parameter_overrides``)."""
         super().__init__("plant", **kwargs)
         p = self.params
+        check_priorities(p)
         cfg, model = load_model(p.config)
         self.model = model
         self.dt = cfg.simulation.dt_s
@@ -222,7 +223,7 @@ class Plant(PlantDiagnostics, PiezoNode):
             self._publish_step()
         else:
             set_timer_slack(1e-6)
-            self.raise_loop_priority(self.params.realtime_priority)
+            self.raise_loop_priority(self.params.realtime_priority, self.params.middleware_priority)
             self._t0 = time.perf_counter()
             self._next_due = self._t0 + self.dt
 

@@ -55,11 +55,11 @@ def set_fifo_priority(priority: int) -> str | None:
     own); None when done, else why not (one line).
 
     Only the calling thread changes: threads started before (the DDS middleware's receive and
-    event threads) keep the normal policy, so the loop thread preempts them, and processes it
-    starts do not inherit it (a child at real-time priority whose BLAS threads busy-wait for
-    each other can spin forever on two cores). The kernel's
-    real-time throttling (``/proc/sys/kernel/sched_rt_runtime_us``) still leaves the other
-    threads a share of every second.
+    event threads) keep their policy (:func:`set_other_threads_fifo` raises them below the
+    loop), and processes it starts do not inherit it (a child at real-time priority whose BLAS
+    threads busy-wait for each other can spin forever on two cores). The kernel's real-time
+    throttling (``/proc/sys/kernel/sched_rt_runtime_us``) still leaves the other threads a
+    share of every second.
     """
     if priority <= 0:
         return None
@@ -74,6 +74,48 @@ def set_fifo_priority(priority: int) -> str | None:
     return None
 
 
+_RAISED_THREADS: set[int] = set()
+"""Threads of this process :func:`set_other_threads_fifo` put under SCHED_FIFO (native ids)."""
+
+
+def set_other_threads_fifo(priority: int) -> str | None:
+    """Linux: every other thread this process has now (``/proc/self/task``: the DDS middleware's
+    receive, event and shared-memory threads, the executor's) under ``SCHED_FIFO`` at
+    ``priority`` (0: leave them as they are; a thread already as high keeps its own); None when
+    done, else why not (one line).
+
+    Why: the loop thread under SCHED_FIFO waits on locks and wake-ups these threads give (a
+    writer's history, the wait set's condition). Left under the normal policy, a thread holding
+    such a lock is kept from the CPU by the other real-time loop (the controller's) and by any
+    busy program, and the tick waits with it (priority inversion: Fast DDS's mutexes do not
+    inherit priority). Below the loop's priority they never preempt the tick; above every normal
+    program they are not starved by one. Threads started later keep the policy they start
+    with (those started from a raised thread begin under the normal one: SCHED_RESET_ON_FORK).
+    """
+    if priority <= 0:
+        return None
+    if not hasattr(os, "sched_setscheduler") or not os.path.isdir("/proc/self/task"):
+        return "SCHED_FIFO for the other threads is not available on this platform"
+    import threading
+
+    me = threading.get_native_id()
+    for name in os.listdir("/proc/self/task"):
+        tid = int(name)
+        if tid == me:
+            continue
+        try:
+            if (os.sched_getscheduler(tid) & ~_RESET_ON_FORK in (os.SCHED_FIFO, os.SCHED_RR)
+                    and os.sched_getparam(tid).sched_priority >= priority):
+                continue
+            os.sched_setscheduler(tid, os.SCHED_FIFO | _RESET_ON_FORK, os.sched_param(priority))
+        except ProcessLookupError:  # the thread ended meanwhile
+            continue
+        except OSError as exc:
+            return f"SCHED_FIFO priority {priority} refused ({exc.strerror}; needs CAP_SYS_NICE or an rtprio limit)"
+        _RAISED_THREADS.add(tid)
+    return None
+
+
 def thread_policy() -> int | None:
     """The calling thread's scheduling policy (``os.SCHED_*``, without the reset-on-fork flag);
     None where there is no ``sched_getscheduler``."""
@@ -85,7 +127,16 @@ def thread_policy() -> int | None:
 def normal_scheduling() -> None:
     """Linux: the calling thread back under the normal policy (``SCHED_OTHER``), if a real-time one
     was set (:func:`set_fifo_priority`): a node that ends in a process that goes on (a test's)
-    must not leave it running at real-time priority, where a busy wait starves the machine."""
+    must not leave it running at real-time priority, where a busy wait starves the machine.
+    The threads :func:`set_other_threads_fifo` raised go back too."""
+    while _RAISED_THREADS:
+        tid = _RAISED_THREADS.pop()
+        if not os.path.isdir(f"/proc/self/task/{tid}"):  # ended: the id may be another process's now
+            continue
+        try:
+            os.sched_setscheduler(tid, os.SCHED_OTHER, os.sched_param(0))
+        except OSError:  # ended (ProcessLookupError) or not ours to change any more
+            pass
     policy = thread_policy()
     if policy is not None and policy in (os.SCHED_FIFO, os.SCHED_RR):
         try:
