@@ -12,7 +12,8 @@ Run: ``python bench/bench_compose.py [--quick] [--write bench/RESULTS_compose.md
    plain-Python 1 kHz loop's on-time fraction and the two-process ping-pong's mean exchange
    measured in the same run; the stack at refine 1 (full plant) and at refine 20 with the modal
    plant (50 modes). Targets: ticks on time ≥ the loop's fraction minus 1 point, the same at
-   refine 20 as at refine 1; round trip p50 ≤ 1.5x the ping-pong's mean exchange.
+   refine 20 as at refine 1; round trip p50 ≤ 1.5x the ping-pong's mean exchange. Each run's
+   CPU steal (the hypervisor's share, ``/proc/stat``) is reported beside it.
 """
 from __future__ import annotations
 
@@ -30,7 +31,7 @@ import yaml
 
 sys.path.insert(0, str(Path(__file__).resolve().parent))
 from bench_ros import (  # noqa: E402
-    CONFIG, N_CMD, N_STATE, lockstep_rate, machine, pingpong_rate, realtime_run, sleep_loop_jitter,
+    CONFIG, N_CMD, N_STATE, StealMeter, lockstep_rate, machine, pingpong_rate, realtime_run, sleep_loop_jitter,
 )
 
 from piezoarm_ros.launch.dds import ros_env  # noqa: E402
@@ -179,16 +180,21 @@ def main() -> int:
 
         say(f"## Realtime at 1 kHz, {args.realtime_s:g} s per run, recording (three processes, then composed)")
         say()
-        floor = sleep_loop_jitter(min(args.realtime_s, 20.0))
+        with StealMeter() as floor_steal:
+            floor = sleep_loop_jitter(min(args.realtime_s, 20.0))
         exchange_us = 1e6 / pingpong_rate(args.steps)
         fine = fine_modal_config(work)
         r1, r20 = "refine 1, full plant (76 states)", "refine 20, modal plant, 50 modes (1216 states)"
-        rt = {r1: realtime_run(args.realtime_s, work), r20: realtime_run(args.realtime_s, work, fine),
-              f"{r1}, composed": realtime_run(args.realtime_s, work, compose=True),
-              f"{r20}, composed": realtime_run(args.realtime_s, work, fine, compose=True)}
+        runs = {r1: (CONFIG, False), r20: (fine, False), f"{r1}, composed": (CONFIG, True),
+                f"{r20}, composed": (fine, True)}
+        rt, steal = {}, {}
+        for label, (config, compose) in runs.items():
+            with StealMeter() as meter:
+                rt[label] = realtime_run(args.realtime_s, work, config, compose=compose)
+            steal[label] = meter.share
         say("| run | ticks | on time (≤ 0.5 ms) | period p50/p99/max µs | round trip p50/p99 µs | late | "
-            "watchdog trips | recorder loss |")
-        say("|---|---|---|---|---|---|---|---|")
+            "watchdog trips | recorder loss | CPU steal |")
+        say("|---|---|---|---|---|---|---|---|---|")
         on_time = {}
         for label, r in rt.items():
             p = r["plant"]
@@ -196,10 +202,10 @@ def main() -> int:
             say(f"| {label} | {p.get('ticks')} | {100 * on_time[label]:.2f}% | {p.get('period_p50_us')}/"
                 f"{p.get('period_p99_us')}/{float(p.get('period_max_us', 'nan')):.0f} | {p.get('round_trip_p50_us')}/"
                 f"{p.get('round_trip_p99_us')} | {p.get('commands_late')} | {p.get('watchdog_trips')} | "
-                f"{sum(r['loss'].values())} |")
+                f"{sum(r['loss'].values())} | {100 * steal[label]:.1f}% |")
         say()
         say(f"Same run: plain-Python 1 kHz loop {100 * floor['on_time']:.2f}% on time (lateness p99 "
-            f"{floor['p99_us']:.0f} µs, max {floor['max_us']:.0f} µs); two-process ping-pong mean exchange "
+            f"{floor['p99_us']:.0f} µs, max {floor['max_us']:.0f} µs; CPU steal {100 * floor_steal.share:.1f}%); two-process ping-pong mean exchange "
             f"{exchange_us:.0f} µs.")
         say()
         say("| target | measured | met |")

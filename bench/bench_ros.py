@@ -349,6 +349,30 @@ def writer_rates(count: int = 100_000) -> dict[str, float]:
 
 # --------------------------------------------------------------------------- report
 
+class StealMeter:
+    """The share of CPU time the hypervisor took from this VM (``steal`` in ``/proc/stat``)
+    while the ``with`` block ran: a tick missed under steal is the host's, not the stack's."""
+
+    def __enter__(self) -> "StealMeter":
+        self._start = self._read()
+        self.share = float("nan")
+        return self
+
+    def __exit__(self, *exc: object) -> None:
+        end = self._read()
+        if self._start and end:
+            total = sum(end[:8]) - sum(self._start[:8])
+            self.share = (end[7] - self._start[7]) / total if total > 0 else float("nan")
+
+    @staticmethod
+    def _read() -> list[int]:
+        try:
+            fields = Path("/proc/stat").read_text().splitlines()[0].split()[1:]
+        except OSError:
+            return []
+        return [int(v) for v in fields[:8]] if len(fields) >= 8 else []
+
+
 def machine() -> dict[str, str]:
     cpu = "unknown"
     try:

@@ -1,5 +1,5 @@
 """The realtime plant's and controller's loop threads under ``SCHED_FIFO`` (``realtime_priority``) and their
-DDS threads below them (``middleware_priority``), read back from the kernel (``/proc/PID/stat``,
+DDS reception threads below them (``middleware_priority``), read back from the kernel (``/proc/PID/stat``,
 ``sched_getscheduler``), and the one warning where the policy is refused (the process started
 without ``CAP_SYS_NICE`` by ``setpriv``)."""
 from __future__ import annotations
@@ -16,6 +16,7 @@ import pytest
 from conftest import REPO, TESTBED
 
 from piezoarm_ros.launch.process import launched_nodes
+from piezoarm_ros.ros.libc import RECEPTION_THREADS
 
 SCHED_FIFO = 1  # the policy field of /proc/PID/stat (sched.h)
 
@@ -44,18 +45,24 @@ def test_set_fifo_priority_is_what_the_kernel_reports() -> None:
     assert done.returncode == 0, done.stderr
 
 
-def test_set_other_threads_fifo_raises_the_other_threads_and_normal_scheduling_undoes_it() -> None:
+def test_set_other_threads_fifo_raises_the_reception_threads_and_normal_scheduling_undoes_it() -> None:
     code = ("import os, threading\nfrom piezoarm_ros.ros.libc import normal_scheduling, set_other_threads_fifo\n"
-            "ready, done, tids = threading.Event(), threading.Event(), []\n"
-            "def worker():\n    tids.append(threading.get_native_id()); ready.set(); done.wait()\n"
-            "t = threading.Thread(target=worker); t.start(); ready.wait()\n"
+            "done, tids = threading.Event(), []\n"
+            "def worker(name):\n"
+            "    tid = threading.get_native_id(); tids.append(tid)\n"
+            "    open(f'/proc/self/task/{tid}/comm', 'w').write(name); ready.release(); done.wait()\n"
+            "ready = threading.Semaphore(0)\n"
+            "ts = [threading.Thread(target=worker, args=(n,)) for n in ('dds.shm.7411', 'dds.ev.0')]\n"
+            "[t.start() for t in ts]; ready.acquire(); ready.acquire()\n"
+            "shm, ev = tids if open(f'/proc/self/task/{tids[0]}/comm').read().startswith('dds.shm') else tids[::-1]\n"
             "assert set_other_threads_fifo(12) is None\n"
-            "assert os.sched_getscheduler(tids[0]) == os.SCHED_FIFO | os.SCHED_RESET_ON_FORK\n"
-            "assert os.sched_getparam(tids[0]).sched_priority == 12\n"
-            "assert os.sched_getscheduler(0) == os.SCHED_OTHER  # the calling thread is not one of them\n"
+            "assert os.sched_getscheduler(shm) == os.SCHED_FIFO | os.SCHED_RESET_ON_FORK  # a reception thread\n"
+            "assert os.sched_getparam(shm).sched_priority == 12\n"
+            "assert os.sched_getscheduler(ev) == os.SCHED_OTHER  # the event thread is not one\n"
+            "assert os.sched_getscheduler(0) == os.SCHED_OTHER  # nor the calling thread\n"
             "normal_scheduling()\n"
-            "assert os.sched_getscheduler(tids[0]) == os.SCHED_OTHER\n"
-            "done.set(); t.join()\n")
+            "assert os.sched_getscheduler(shm) == os.SCHED_OTHER\n"
+            "done.set(); [t.join() for t in ts]\n")
     done = subprocess.run([sys.executable, "-c", code], cwd=REPO, capture_output=True, text=True, timeout=60)
     assert done.returncode == 0, done.stderr
 
@@ -63,13 +70,18 @@ def test_set_other_threads_fifo_raises_the_other_threads_and_normal_scheduling_u
 pytest.importorskip("rclpy")
 
 
-def _dds_threads(pid: int) -> dict[int, tuple[int, int]]:
-    """The policies of the process's Fast DDS threads (named ``dds.*`` by Fast DDS)."""
-    return {int(t.name): _policy(int(t.name)) for t in Path(f"/proc/{pid}/task").iterdir()
-            if (t / "comm").read_text().startswith("dds.")}
+def _dds_threads(pid: int, reception: bool) -> dict[int, tuple[int, int]]:
+    """The policies of the process's Fast DDS threads (named ``dds.*`` by Fast DDS): its
+    reception threads (``dds.udp.<port>``, ``dds.shm.<port>``) or the others."""
+    found = {}
+    for t in Path(f"/proc/{pid}/task").iterdir():
+        name = (t / "comm").read_text().strip()
+        if name.startswith("dds.") and bool(RECEPTION_THREADS.fullmatch(name)) == reception:
+            found[int(t.name)] = _policy(int(t.name))
+    return found
 
 
-def test_the_realtime_loops_tick_under_sched_fifo_with_their_dds_threads_below(
+def test_the_realtime_loops_tick_under_sched_fifo_with_their_reception_threads_below(
         piezoarm_background: Any, tmp_path: Path) -> None:
     run = piezoarm_background("sim", "--config", str(TESTBED), "--duration", "3", "--mode", "realtime",
                               "--param", "plant.realtime_priority=33", "--param", "plant.middleware_priority=21",
@@ -80,13 +92,16 @@ def test_the_realtime_loops_tick_under_sched_fifo_with_their_dds_threads_below(
                 nodes["controller"]: ((SCHED_FIFO, 49), (SCHED_FIFO, 40))}  # the controller's: the defaults
 
     def seen() -> dict[int, tuple[tuple[int, int], set[tuple[int, int]]]]:
-        return {pid: (_policy(pid), set(_dds_threads(pid).values())) for pid in expected}
+        return {pid: (_policy(pid), set(_dds_threads(pid, reception=True).values())) for pid in expected}
 
     deadline = time.monotonic() + 5
     while any(s != (loop, {dds}) for s, (loop, dds) in zip(seen().values(), expected.values())) \
             and time.monotonic() < deadline:
         time.sleep(0.05)
     assert seen() == {pid: (loop, {dds}) for pid, (loop, dds) in expected.items()}
+    for pid in expected:  # the event thread and the others keep the normal policy
+        others = _dds_threads(pid, reception=False)
+        assert others and all(policy[0] != SCHED_FIFO for policy in others.values())
     code, _, err = run.finish()
     assert code == 0, err
     assert "priority" not in err

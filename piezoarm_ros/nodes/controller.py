@@ -58,8 +58,8 @@ class ControllerParams:
     realtime_priority: int = param("realtime: run the loop thread under SCHED_FIFO at this priority from the first "
                                    "state on (1-99; 0 = normal scheduling; one below the plant's by default, so "
                                    "the plant's tick preempts it)", 49, lo=0, hi=99)
-    middleware_priority: int = param("realtime: with realtime_priority, the process's other threads (the DDS "
-                                     "middleware's, the executor's) under SCHED_FIFO at this priority, below "
+    middleware_priority: int = param("realtime: with realtime_priority, the middleware's reception threads (Fast "
+                                     "DDS dds.udp/shm.<port>) under SCHED_FIFO at this priority, below "
                                      "the loop's (0 = they keep normal scheduling)", 40, lo=0, hi=98)
 
 

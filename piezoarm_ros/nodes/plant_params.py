@@ -36,8 +36,8 @@ class PlantParams:
                                    "starts (1-99; 0 = normal scheduling): the tick preempts the process's DDS "
                                    "threads and other programs (needs CAP_SYS_NICE; warns once without it)",
                                    50, lo=0, hi=99)
-    middleware_priority: int = param("realtime: with realtime_priority, the process's other threads (the DDS "
-                                     "middleware's, the executor's) under SCHED_FIFO at this priority, below "
+    middleware_priority: int = param("realtime: with realtime_priority, the middleware's reception threads (Fast "
+                                     "DDS dds.udp/shm.<port>) under SCHED_FIFO at this priority, below "
                                      "the loop's: a lock the tick waits for is not held by a thread a busy "
                                      "program keeps off the CPU (0 = they keep normal scheduling)", 40, lo=0, hi=98)
     untagged_from: tuple[str, ...] = param("realtime: nodes (/ns/name or name) whose untagged commands are applied "

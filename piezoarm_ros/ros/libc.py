@@ -2,8 +2,10 @@
 from __future__ import annotations
 
 import os
+import re
 import signal
 import sys
+from pathlib import Path
 from typing import Any
 
 LAUNCHER_PID_ENV = "PIEZOARM_LAUNCHER_PID"
@@ -55,8 +57,8 @@ def set_fifo_priority(priority: int) -> str | None:
     own); None when done, else why not (one line).
 
     Only the calling thread changes: threads started before (the DDS middleware's receive and
-    event threads) keep their policy (:func:`set_other_threads_fifo` raises them below the
-    loop), and processes it starts do not inherit it (a child at real-time priority whose BLAS
+    event threads) keep their policy (:func:`set_other_threads_fifo` raises the reception
+    threads below the loop), and processes it starts do not inherit it (a child at real-time priority whose BLAS
     threads busy-wait for each other can spin forever on two cores). The kernel's real-time
     throttling (``/proc/sys/kernel/sched_rt_runtime_us``) still leaves the other threads a
     share of every second.
@@ -78,19 +80,26 @@ _RAISED_THREADS: set[int] = set()
 """Threads of this process :func:`set_other_threads_fifo` put under SCHED_FIFO (native ids)."""
 
 
-def set_other_threads_fifo(priority: int) -> str | None:
-    """Linux: every other thread this process has now (``/proc/self/task``: the DDS middleware's
-    receive, event and shared-memory threads, the executor's) under ``SCHED_FIFO`` at
-    ``priority`` (0: leave them as they are; a thread already as high keeps its own); None when
-    done, else why not (one line).
+RECEPTION_THREADS = re.compile(r"dds\.(udp|tcp|shm|dsha)\.\d+|recv(UC|MC)?\d*")
+"""Names (``/proc/PID/task/TID/comm``) of the middleware's reception threads: Fast DDS's
+``dds.udp.<port>``, ``dds.tcp.<port>``, ``dds.shm.<port>`` (shared memory) and
+``dds.dsha.<reader>`` (data sharing); Cyclone DDS's ``recv``, ``recvUC``, ``recvMC``."""
 
-    Why: the loop thread under SCHED_FIFO waits on locks and wake-ups these threads give (a
-    writer's history, the wait set's condition). Left under the normal policy, a thread holding
-    such a lock is kept from the CPU by the other real-time loop (the controller's) and by any
-    busy program, and the tick waits with it (priority inversion: Fast DDS's mutexes do not
-    inherit priority). Below the loop's priority they never preempt the tick; above every normal
-    program they are not starved by one. Threads started later keep the policy they start
-    with (those started from a raised thread begin under the normal one: SCHED_RESET_ON_FORK).
+
+def set_other_threads_fifo(priority: int, names: re.Pattern[str] = RECEPTION_THREADS) -> str | None:
+    """Linux: the threads of this process whose name matches ``names`` (default: the
+    middleware's reception threads, :data:`RECEPTION_THREADS`), other than the calling one,
+    under ``SCHED_FIFO`` at ``priority`` (0: leave them as they are; a thread already as high
+    keeps its own); None when done, else why not (one line).
+
+    Why: the loop thread under SCHED_FIFO waits for what these threads hand over (a command
+    arriving, the wait set's condition). Left under the normal policy, a reception thread is
+    kept from the CPU by the other real-time loop (the controller's) and by any busy program,
+    and the tick waits with it. Below the loop's priority they never preempt the tick. Only the
+    reception threads: raising the event thread too (heartbeats and the repair of samples a
+    lagging reader missed) starved the niced recorder of a fine-mesh run until it lost
+    messages (``bench/RESULTS_compose.md``). Threads started later keep the policy they start
+    with.
     """
     if priority <= 0:
         return None
@@ -101,14 +110,14 @@ def set_other_threads_fifo(priority: int) -> str | None:
     me = threading.get_native_id()
     for name in os.listdir("/proc/self/task"):
         tid = int(name)
-        if tid == me:
-            continue
         try:
+            if tid == me or not names.fullmatch(Path(f"/proc/self/task/{tid}/comm").read_text().strip()):
+                continue
             if (os.sched_getscheduler(tid) & ~_RESET_ON_FORK in (os.SCHED_FIFO, os.SCHED_RR)
                     and os.sched_getparam(tid).sched_priority >= priority):
                 continue
             os.sched_setscheduler(tid, os.SCHED_FIFO | _RESET_ON_FORK, os.sched_param(priority))
-        except ProcessLookupError:  # the thread ended meanwhile
+        except (ProcessLookupError, FileNotFoundError):  # the thread ended meanwhile
             continue
         except OSError as exc:
             return f"SCHED_FIFO priority {priority} refused ({exc.strerror}; needs CAP_SYS_NICE or an rtprio limit)"

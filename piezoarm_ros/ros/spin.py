@@ -94,15 +94,15 @@ class PiezoNode(Node):
 
     def raise_loop_priority(self, priority: int, middleware_priority: int = 0) -> None:
         """The calling thread (the node's loop) under SCHED_FIFO at ``priority``
-        (:func:`~.libc.set_fifo_priority`; 0: as it is), and then the process's other threads
-        at ``middleware_priority`` (:func:`~.libc.set_other_threads_fifo`; 0: as they are);
+        (:func:`~.libc.set_fifo_priority`; 0: as it is), and then the middleware's reception
+        threads at ``middleware_priority`` (:func:`~.libc.set_other_threads_fifo`; 0: as they are);
         one warning where that is refused. Back to normal scheduling in :meth:`destroy_node`."""
         refused = set_fifo_priority(priority)
         if refused is not None:
             self.get_logger().warning(f"realtime_priority: {refused}; the loop runs with normal scheduling")
             return
         if priority > 0 and (refused := set_other_threads_fifo(middleware_priority)) is not None:
-            self.get_logger().warning(f"middleware_priority: {refused}; the other threads keep their scheduling")
+            self.get_logger().warning(f"middleware_priority: {refused}; the reception threads keep their scheduling")
 
     def spin_pass(self, executor: Any) -> None:
         """One pass of the node's spin loop (default: :func:`spin_until_deadline`)."""
@@ -174,11 +174,11 @@ ACK_TIMEOUT_S = 5.0
 
 def check_priorities(params: Any) -> None:
     """``middleware_priority`` below ``realtime_priority`` (when both are set): the middleware's
-    threads must never preempt the loop they serve; :class:`ConfigError` otherwise."""
+    reception threads must never preempt the loop they serve; :class:`ConfigError` otherwise."""
     loop, middleware = params.realtime_priority, params.middleware_priority
     if loop > 0 and middleware >= loop:
         raise ConfigError(f"parameter middleware_priority: {middleware} is not below realtime_priority {loop} "
-                          f"(allowed: 0 to {loop - 1}; 0 = the other threads keep normal scheduling)")
+                          f"(allowed: 0 to {loop - 1}; 0 = the reception threads keep normal scheduling)")
 
 
 def make_executor(context: Context, path: str | None = None) -> Any:
