@@ -8,8 +8,8 @@ import numpy as np
 import pytest
 from conftest import REPO, TESTBED
 
-from piezoarm_ros.core.config import load_config
-from piezoarm_ros.core.geometry import centerlines, patch_lines
+from piezoarm_ros.core.config import load_config, replace
+from piezoarm_ros.core.geometry import JOINT_NODES, centerlines, node_position, patch_lines
 from piezoarm_ros.core.model import build_model
 from piezoarm_ros.core.simulate import simulate_sampled
 from piezoarm_ros.ros.markers import ArmDrawing, MarkerWire, diverging, marker_array
@@ -38,15 +38,24 @@ def test_in_place_bytes_decode_to_the_rclpy_message_with_zero_padding(model) -> 
     assert wire.encode(run.X[7], v, tau, 7) == MarkerWire(drawing, 10.0, 200.0, 500.0).encode(run.X[7], v, tau, 7)
 
 
-def test_drawing_is_the_core_geometry_amplified(model) -> None:
+@pytest.mark.parametrize("refine", [1, 3])
+def test_drawing_is_the_core_geometry_amplified(model, refine: int) -> None:
+    """The drawing's sparse linear map against the core's point-by-point geometry, on the
+    testbed and on a mesh three times finer."""
+    if refine != 1:
+        model = build_model(replace(load_config(TESTBED), **{"arm.refine": refine}))
     drawing = ArmDrawing(model.arm)
-    x = simulate_sampled(model, None, duration=0.05).X[-1]
+    x = np.random.default_rng(refine).normal(scale=1e-2, size=2 * model.arm.n_dof)
     pts = drawing.points(x, 10.0)
     lines = centerlines(model.arm, x, 10.0)
     assert np.allclose(pts[drawing.groups["upper_arm"]], lines["upper_arm"], rtol=0, atol=1e-12)
     assert np.allclose(pts[drawing.groups["forearm"]], lines["forearm"], rtol=0, atol=1e-12)
     for i, line in enumerate(patch_lines(model.arm, x, 10.0)):
         assert np.allclose(pts[drawing.groups[f"patch{i}"]], line, rtol=0, atol=1e-12)
+    for name, label in JOINT_NODES.items():
+        assert np.allclose(pts[drawing.groups[name]][0], node_position(model.arm, x, label, 10.0), rtol=0, atol=1e-12)
+    # each drawn coordinate depends on at most its element's two nodes (6 DOFs) through the reduction
+    assert drawing.D.nnz <= 6 * drawing.D.shape[0]
 
 
 def test_diverging_colours() -> None:

@@ -15,6 +15,8 @@ plane of the arm, Z out of it).
 """
 from __future__ import annotations
 
+from typing import Any
+
 import numpy as np
 
 from .arm import Arm
@@ -85,3 +87,75 @@ def node_position(arm: Arm, x: np.ndarray, label: str, amplification: float = 1.
     i = arm.node_index[label]
     nd = arm.structure.nodes[i]
     return np.array([nd.x, nd.y]) + amplification * disp[i, :2]
+
+
+def _element_map(arm: Arm, element_index: int, samples: int) -> tuple[np.ndarray, np.ndarray, list[int]]:
+    """:func:`element_points` as a linear map: the rest points ((samples + 1) x 2), the matrix
+    (2 (samples + 1) x 6, rows x0, y0, x1, ...) taking the element's six global nodal DOFs
+    ``(u_i, v_i, θ_i, u_j, v_j, θ_j)`` to the points' displacements, and those DOFs' indices."""
+    e = arm.structure.elements[element_index]
+    a, b = arm.structure.nodes[e.i], arm.structure.nodes[e.j]
+    length = float(np.hypot(b.x - a.x, b.y - a.y))
+    t = np.array([b.x - a.x, b.y - a.y]) / length
+    n = np.array([-t[1], t[0]])
+    xi = np.linspace(0.0, 1.0, samples + 1)
+    n1, n2, n3, n4 = _shape(xi)
+    zero = np.zeros_like(xi)
+    # u = (1 - ξ) u_i + ξ u_j and v = N1 v_i + N2 L θ_i + N3 v_j + N4 L θ_j, with the nodal
+    # (u, v) the global translations projected on t and n
+    du = np.stack([(1 - xi) * t[0], (1 - xi) * t[1], zero, xi * t[0], xi * t[1], zero], axis=1)
+    dv = np.stack([n1 * n[0], n1 * n[1], n2 * length, n3 * n[0], n3 * n[1], n4 * length], axis=1)
+    local = np.stack([du * t[c] + dv * n[c] for c in range(2)], axis=1).reshape(-1, 6)
+    base = np.array([a.x, a.y]) + np.outer(xi * length, t)
+    dofs = [arm.structure.dof(e.i, d) for d in ("u", "v", "theta")] + [arm.structure.dof(e.j, d)
+                                                                     for d in ("u", "v", "theta")]
+    return base, local, dofs
+
+
+def drawing_map(arm: Arm, samples: int = 8) -> tuple[np.ndarray, Any, list[int]]:
+    """Every drawn point as ``rest + a (D q)``: the links' centre lines (:func:`centerlines`,
+    ``LINKS`` order), the patches' (:func:`patch_lines`) and the joint nodes
+    (:func:`node_position`, ``JOINT_NODES`` order), stacked.
+
+    Returns ``rest`` (k x 2, m), ``D`` (a ``scipy.sparse`` CSR array, 2k x n: rows x0, y0, x1,
+    ...; each point depends on the six DOFs of its element's nodes only, so a fine mesh's
+    drawing costs a sparse product, not a dense one) and the number of points of each polyline
+    (links, then patches, then one per joint node).
+    """
+    import scipy.sparse as sp
+
+    polylines: list[list[int]] = [[] for _ in LINKS] + [[] for _ in arm.patch_elements]
+    for k, e in enumerate(arm.structure.elements):
+        polylines[LINKS.index(_link_of(e.label))].append(k)
+        if e.patch is not None:
+            polylines[len(LINKS) + e.patch].append(k)
+    rest, rows, cols, vals, sizes = [], [], [], [], []
+    point = 0
+    for elements in polylines:
+        size = 0
+        for m, k in enumerate(elements):
+            base, local, dofs = _element_map(arm, k, samples)
+            first = 0 if m == 0 else 1  # a following element starts where the last one ended
+            rest.append(base[first:])
+            block = local[2 * first:]
+            r, c = np.nonzero(block)
+            rows.append(2 * point + r)
+            cols.append(np.asarray(dofs)[c])
+            vals.append(block[r, c])
+            point += len(base) - first
+            size += len(base) - first
+        sizes.append(size)
+    for label in JOINT_NODES.values():
+        i = arm.node_index[label]
+        nd = arm.structure.nodes[i]
+        rest.append(np.array([[nd.x, nd.y]]))
+        rows.append(np.array([2 * point, 2 * point + 1]))
+        cols.append(np.array([arm.structure.dof(i, "u"), arm.structure.dof(i, "v")]))
+        vals.append(np.ones(2))
+        point += 1
+        sizes.append(1)
+    n_full = 3 * len(arm.structure.nodes)
+    local_map = sp.csr_array((np.concatenate(vals), (np.concatenate(rows), np.concatenate(cols))),
+                             shape=(2 * point, n_full))
+    transform = sp.csr_array(np.asarray(arm.system.T))  # full nodal DOFs from the reduced q
+    return np.vstack(rest), sp.csr_array(local_map @ transform), sizes

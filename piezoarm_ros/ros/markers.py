@@ -27,7 +27,7 @@ from std_msgs.msg import ColorRGBA
 from visualization_msgs.msg import Marker, MarkerArray
 
 from ..core.arm import Arm
-from ..core.geometry import JOINT_NODES, LINKS, centerlines, node_position, patch_lines
+from ..core.geometry import JOINT_NODES, LINKS, drawing_map
 from .wire import zero_padded
 
 MARKER_TYPE = "visualization_msgs/msg/MarkerArray"
@@ -65,7 +65,8 @@ def amplification_text(amplification: float) -> str:
 
 
 class ArmDrawing:
-    """The drawn points of an arm as ``rest + a * (D @ q)``, from :mod:`~piezoarm_ros.core.geometry`.
+    """The drawn points of an arm as ``rest + a * (D @ q)`` (:func:`~piezoarm_ros.core.geometry.drawing_map`:
+    ``D`` sparse, one product per frame at any refinement).
 
     ``groups`` names each polyline or point: ``upper_arm``, ``forearm``, ``patch<i>``,
     ``shoulder``, ``elbow``, ``wrist`` (the payload sits at the wrist, node 11).
@@ -73,31 +74,14 @@ class ArmDrawing:
 
     def __init__(self, arm: Arm, samples: int = SAMPLES) -> None:
         self.arm = arm
-
-        def flat(x: np.ndarray) -> np.ndarray:
-            lines = centerlines(arm, x, 1.0, samples)
-            parts = [lines[name] for name in LINKS] + patch_lines(arm, x, 1.0, samples)
-            parts += [node_position(arm, x, JOINT_NODES[j])[None, :] for j in JOINT_NODES]
-            return np.vstack(parts)
-
-        n = arm.n_dof
-        zero = np.zeros(2 * n)
-        self.rest = flat(zero)
-        cols = []
-        for i in range(n):
-            x = zero.copy()
-            x[i] = 1.0
-            cols.append((flat(x) - self.rest).ravel())
-        self.D = np.array(cols).T  # (points * 2, n)
-        lines = centerlines(arm, zero, 1.0, samples)
-        sizes = [len(lines[name]) for name in LINKS] + [len(p) for p in patch_lines(arm, zero, 1.0, samples)]
-        names = list(LINKS) + [f"patch{i}" for i in range(len(sizes) - len(LINKS))]
+        self.rest, self.D, sizes = drawing_map(arm, samples)
+        self.n_patches = len(sizes) - len(LINKS) - len(JOINT_NODES)
+        names = list(LINKS) + [f"patch{i}" for i in range(self.n_patches)] + list(JOINT_NODES)
         self.groups: dict[str, slice] = {}
         start = 0
-        for name, size in zip(names + list(JOINT_NODES), sizes + [1] * len(JOINT_NODES)):
+        for name, size in zip(names, sizes):
             self.groups[name] = slice(start, start + size)
             start += size
-        self.n_patches = len(sizes) - len(LINKS)
 
     def points(self, x: np.ndarray, amplification: float) -> np.ndarray:
         """Every drawn point (k x 2, m) of state ``X = [q, q̇]``."""
