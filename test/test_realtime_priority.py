@@ -27,6 +27,12 @@ def _policy(pid: int) -> tuple[int, int]:
     return int(fields[38]), int(fields[37])  # fields 41 and 40 of proc(5); the state (field 3) is index 0
 
 
+def _in_a_fresh_process(code: str) -> None:
+    """Run ``code`` (its own asserts) in a new Python process: the policies it sets stay there."""
+    done = subprocess.run([sys.executable, "-c", code], cwd=REPO, capture_output=True, text=True, timeout=60)
+    assert done.returncode == 0, done.stderr
+
+
 def test_set_fifo_priority_is_what_the_kernel_reports() -> None:
     code = ("import os\nfrom piezoarm_ros.ros.libc import set_fifo_priority\n"
             "assert set_fifo_priority(0) is None and os.sched_getscheduler(0) == os.SCHED_OTHER\n"
@@ -41,8 +47,7 @@ def test_set_fifo_priority_is_what_the_kernel_reports() -> None:
             "from piezoarm_ros.ros.libc import normal_scheduling\n"
             "normal_scheduling()\n"
             "assert os.sched_getscheduler(0) == os.SCHED_OTHER\n")
-    done = subprocess.run([sys.executable, "-c", code], cwd=REPO, capture_output=True, text=True, timeout=60)
-    assert done.returncode == 0, done.stderr
+    _in_a_fresh_process(code)
 
 
 def test_set_other_threads_fifo_raises_the_reception_threads_and_normal_scheduling_undoes_it() -> None:
@@ -63,8 +68,7 @@ def test_set_other_threads_fifo_raises_the_reception_threads_and_normal_scheduli
             "normal_scheduling()\n"
             "assert os.sched_getscheduler(shm) == os.SCHED_OTHER\n"
             "done.set(); [t.join() for t in ts]\n")
-    done = subprocess.run([sys.executable, "-c", code], cwd=REPO, capture_output=True, text=True, timeout=60)
-    assert done.returncode == 0, done.stderr
+    _in_a_fresh_process(code)
 
 
 pytest.importorskip("rclpy")
