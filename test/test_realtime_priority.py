@@ -93,7 +93,7 @@ def test_the_realtime_loops_tick_under_sched_fifo_with_their_reception_threads_b
     run.wait_for("peers matched: running")
     nodes = launched_nodes(run.proc.pid)
     expected = {nodes["plant"]: ((SCHED_FIFO, 33), (SCHED_FIFO, 21)),  # the plant's loop and its DDS threads
-                nodes["controller"]: ((SCHED_FIFO, 49), (SCHED_FIFO, 40))}  # the controller's: the defaults
+                nodes["controller"]: ((SCHED_FIFO, 49), (0, 0))}  # the controller's defaults: reception threads normal
 
     def seen() -> dict[int, tuple[tuple[int, int], set[tuple[int, int]]]]:
         return {pid: (_policy(pid), set(_dds_threads(pid, reception=True).values())) for pid in expected}
@@ -103,7 +103,7 @@ def test_the_realtime_loops_tick_under_sched_fifo_with_their_reception_threads_b
             and time.monotonic() < deadline:
         time.sleep(0.05)
     assert seen() == {pid: (loop, {dds}) for pid, (loop, dds) in expected.items()}
-    for pid in expected:  # the event thread and the others keep the normal policy
+    for pid in expected:  # the event thread and the other DDS threads keep the normal policy
         others = _dds_threads(pid, reception=False)
         assert others and all(policy[0] != SCHED_FIFO for policy in others.values())
     code, _, err = run.finish()

@@ -60,7 +60,7 @@ class ControllerParams:
                                    "the plant's tick preempts it)", 49, lo=0, hi=99)
     middleware_priority: int = param("realtime: with realtime_priority, the middleware's reception threads (Fast "
                                      "DDS dds.udp/shm.<port>) under SCHED_FIFO at this priority, below "
-                                     "the loop's (0 = they keep normal scheduling)", 40, lo=0, hi=98)
+                                     "the loop's (0, the default = they keep normal scheduling)", 0, lo=0, hi=98)
 
 
 class Controller(PiezoNode):

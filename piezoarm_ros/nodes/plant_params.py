@@ -39,7 +39,8 @@ class PlantParams:
     middleware_priority: int = param("realtime: with realtime_priority, the middleware's reception threads (Fast "
                                      "DDS dds.udp/shm.<port>) under SCHED_FIFO at this priority, below "
                                      "the loop's: a lock the tick waits for is not held by a thread a busy "
-                                     "program keeps off the CPU (0 = they keep normal scheduling)", 40, lo=0, hi=98)
+                                     "program keeps off the CPU (0, the default = they keep normal scheduling; 40 "
+                                     "measured in bench/RESULTS_compose.md)", 0, lo=0, hi=98)
     untagged_from: tuple[str, ...] = param("realtime: nodes (/ns/name or name) whose untagged commands are applied "
                                            "while they are the only publishers of piezo_voltages (empty: none; "
                                            "lockstep never applies one)", ())
