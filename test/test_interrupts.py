@@ -82,6 +82,27 @@ def _sigint_ignored(pid: int) -> bool:
     return False
 
 
+def test_a_ctrl_c_while_the_subcommands_import_is_noted_and_honoured_after_them() -> None:
+    """A Ctrl-C raised inside an import can be turned into an ImportError by C code (numpy's
+    extension: "PyCapsule_Import could not import module datetime", a traceback) or swallowed by a
+    module's ImportError fallback: while ``build_parser`` imports the subcommands, SIGINT is only
+    noted; the command then ends with 130 and one line."""
+    code = ("import os, signal\nimport piezoarm_ros.cli as cli\n"
+            "handlers, real_import = [], cli.importlib.import_module\n"
+            "def import_module(name):\n"
+            "    handlers.append(signal.getsignal(signal.SIGINT))\n"
+            "    os.kill(os.getpid(), signal.SIGINT)  # Ctrl-C while this subcommand's modules import\n"
+            "    return real_import(name)\n"
+            "cli.importlib.import_module = import_module\n"
+            "code = cli.main(['sim', '--help'])\n"
+            "assert handlers and all(h is cli._note_early_sigint for h in handlers), handlers\n"
+            "raise SystemExit(code)\n")
+    done = subprocess.run([sys.executable, "-c", code], cwd=REPO, capture_output=True, text=True, timeout=120)
+    assert done.returncode == 130, done.stderr
+    assert done.stderr.strip() == "piezoarm sim: interrupted: before it started, nothing written", done.stderr
+    assert not done.stdout  # the help was not printed: the Ctrl-C came first
+
+
 @pytest.mark.parametrize("delay_s", [0.3, 1.5])
 def test_an_early_sigint_is_not_lost(ros_env: dict[str, str], tmp_path: Path, delay_s: float) -> None:
     """SIGINT ``delay_s`` after the start, but not before the interpreter has run the CLI's first

@@ -18,7 +18,11 @@ def _note_early_sigint(signum: int, frame: object) -> None:
 
 
 # Ctrl-C from the very start, even where SIGINT was ignored when we started (a script's
-# background job): one that comes during the imports below is noted and honoured by main()
+# background job): one that comes during the imports (below, and the subcommands' in
+# build_parser) is noted and honoured by main() once they are done. Raised inside an import, a
+# KeyboardInterrupt can be turned into something else by C code: numpy's extension then fails
+# with "ImportError: PyCapsule_Import could not import module datetime" (a traceback, exit 1),
+# and a module falling back on ImportError swallows it (the Ctrl-C is lost).
 signal.signal(signal.SIGINT, _note_early_sigint)
 
 import argparse  # noqa: E402
@@ -53,10 +57,10 @@ def main(argv: list[str] | None = None) -> int:
     command = next((a for a in (sys.argv[1:] if argv is None else argv) if not a.startswith("-")), "?")
     started = False
     try:
+        parser = build_parser()  # every subcommand's imports, a Ctrl-C meanwhile only noted
         signal.signal(signal.SIGINT, signal.default_int_handler)
         if _EARLY_SIGINT:
             raise KeyboardInterrupt
-        parser = build_parser()
         args = parser.parse_args(argv)
         command = args.command
         started = True
