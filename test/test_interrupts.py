@@ -103,6 +103,23 @@ def test_a_ctrl_c_while_the_subcommands_import_is_noted_and_honoured_after_them(
     assert not done.stdout  # the help was not printed: the Ctrl-C came first
 
 
+def test_a_ctrl_c_during_a_lazy_import_comes_after_it() -> None:
+    code = ("import os, signal\nfrom piezoarm_ros.cli import ctrl_c_after_imports\n"
+            "signal.signal(signal.SIGINT, signal.default_int_handler)  # as main() has it when a command runs\n"
+            "done = []\n"
+            "try:\n"
+            "    with ctrl_c_after_imports():\n"
+            "        os.kill(os.getpid(), signal.SIGINT)\n"
+            "        import json  # the import goes on\n"
+            "        done.append('imported')\n"
+            "except KeyboardInterrupt:\n"
+            "    done.append('interrupted')\n"
+            "assert done == ['imported', 'interrupted'], done\n"
+            "assert signal.getsignal(signal.SIGINT) is signal.default_int_handler  # the handler before it\n")
+    done = subprocess.run([sys.executable, "-c", code], cwd=REPO, capture_output=True, text=True, timeout=60)
+    assert done.returncode == 0, done.stderr
+
+
 @pytest.mark.parametrize("delay_s", [0.3, 1.5])
 def test_an_early_sigint_is_not_lost(ros_env: dict[str, str], tmp_path: Path, delay_s: float) -> None:
     """SIGINT ``delay_s`` after the start, but not before the interpreter has run the CLI's first

@@ -27,6 +27,9 @@ signal.signal(signal.SIGINT, _note_early_sigint)
 
 import argparse  # noqa: E402
 import importlib  # noqa: E402
+import threading  # noqa: E402
+from collections.abc import Iterator  # noqa: E402
+from contextlib import contextmanager  # noqa: E402
 
 from ..errors import PiezoarmError  # noqa: E402
 
@@ -40,6 +43,25 @@ SUBCOMMAND_MODULES = (
     "piezoarm_ros.cli.topic",
     "piezoarm_ros.cli.report",
 )
+
+
+@contextmanager
+def ctrl_c_after_imports() -> Iterator[None]:
+    """Around a subcommand's lazy import of C extensions (rclpy, matplotlib): a Ctrl-C meanwhile is
+    only noted, then handed to the handler in force before (raised again after the block): raised
+    inside the import, C code could turn it into an ImportError or swallow it (see the module's
+    first handler, above). Main thread only; elsewhere a no-op."""
+    if threading.current_thread() is not threading.main_thread():
+        yield
+        return
+    noted: list[int] = []
+    previous = signal.signal(signal.SIGINT, lambda signum, frame: noted.append(signum))
+    try:
+        yield
+    finally:
+        signal.signal(signal.SIGINT, previous)
+    if noted:
+        signal.raise_signal(signal.SIGINT)
 
 
 def build_parser() -> argparse.ArgumentParser:

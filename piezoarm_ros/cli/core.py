@@ -22,6 +22,7 @@ from ..core.lqg import design_lqg, estimator_summary, simulate_lqg
 from ..core.lqr import closed_loop_matrix, damping_ratios, design_lqr
 from ..core.stability import check_sampled_loop
 from ..errors import DesignError
+from . import ctrl_c_after_imports
 from ..core.model import Model, build_model
 from ..core.simulate import simulate_continuous, simulate_sampled, summarize, summary_table
 
@@ -79,7 +80,8 @@ def cmd_modes(args: argparse.Namespace) -> int:
     if args.truncate is not None or model.config.plant.model == "modal":
         print("\n" + truncation_text(model, args.truncate))
     if args.plot:
-        from ..analysis.plots import plot_mode_shapes
+        with ctrl_c_after_imports():
+            from ..analysis.plots import plot_mode_shapes
 
         plot_mode_shapes(model, args.plot, args.plot_modes)
         print(f"\nmode shapes written to {args.plot}")

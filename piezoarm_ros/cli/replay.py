@@ -5,6 +5,7 @@ from __future__ import annotations
 import argparse
 
 from ..ros.playback import add_arguments
+from . import ctrl_c_after_imports
 
 def register(sub: argparse._SubParsersAction) -> None:
     """Add ``piezoarm replay``."""
@@ -17,6 +18,7 @@ def register(sub: argparse._SubParsersAction) -> None:
 
 
 def _run(args: argparse.Namespace) -> int:
-    from ..nodes.player import run_from_args  # rclpy: only when a bag is replayed
+    with ctrl_c_after_imports():
+        from ..nodes.player import run_from_args  # rclpy: only when a bag is replayed
 
     return run_from_args(args, ["piezoarm"])

@@ -7,6 +7,7 @@ import math
 import os
 from pathlib import Path
 
+from . import ctrl_c_after_imports
 from ..analysis.estimation import estimate_figure_path, estimated_runs, estimation_error, estimation_text, plot_estimate
 from ..analysis.metrics import parse_window
 from ..analysis.report import build_report, choose_baseline, report_text
@@ -50,7 +51,8 @@ def cmd_report(args: argparse.Namespace) -> int:
 
 
 def cmd_plot(args: argparse.Namespace) -> int:
-    from ..analysis.plots import plot_response
+    with ctrl_c_after_imports():
+        from ..analysis.plots import plot_response
 
     if args.animate:
         return _animate(args)
@@ -70,8 +72,10 @@ def cmd_plot(args: argparse.Namespace) -> int:
 
 
 def _animate(args: argparse.Namespace) -> int:
-    from ..analysis.animation import animate_run
     from ..core.config import load_config
+
+    with ctrl_c_after_imports():
+        from ..analysis.animation import animate_run
 
     if len(args.bags) != 1:
         raise ConfigError("--animate: give one bag")

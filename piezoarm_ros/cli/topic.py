@@ -7,6 +7,7 @@ from collections.abc import Callable
 from typing import Any
 
 from ..ros.graph import SPIN_S, WAIT_S, topic_info, topic_list
+from . import ctrl_c_after_imports
 
 def _positive(kind: type) -> Callable[[str], Any]:
     def parse(text: str) -> Any:
@@ -32,7 +33,8 @@ def _cmd_info(a: argparse.Namespace) -> int:
 
 
 def _cmd_echo(a: argparse.Namespace) -> int:
-    from ..ros.echo import topic_echo  # rclpy's QoS: only when run
+    with ctrl_c_after_imports():
+        from ..ros.echo import topic_echo  # rclpy's QoS: only when run
 
     try:
         topic_echo(a.topic, once=a.once, field=a.field, spin_time_s=a.spin_time, timeout_s=a.timeout,
@@ -43,7 +45,8 @@ def _cmd_echo(a: argparse.Namespace) -> int:
 
 
 def _cmd_hz(a: argparse.Namespace) -> int:
-    from ..ros.echo import topic_hz
+    with ctrl_c_after_imports():
+        from ..ros.echo import topic_hz
 
     try:
         topic_hz(a.topic, window=a.window, spin_time_s=a.spin_time, reports=a.reports, timeout_s=a.timeout)
