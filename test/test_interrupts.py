@@ -82,6 +82,11 @@ def _sigint_ignored(pid: int) -> bool:
     return False
 
 
+def _python(code: str) -> subprocess.CompletedProcess[str]:
+    """``code`` run by a new Python in the repository (its signal handlers its own)."""
+    return subprocess.run([sys.executable, "-c", code], cwd=REPO, capture_output=True, text=True, timeout=120)
+
+
 def test_a_ctrl_c_while_the_subcommands_import_is_noted_and_honoured_after_them() -> None:
     """A Ctrl-C raised inside an import can be turned into an ImportError by C code (numpy's
     extension: "PyCapsule_Import could not import module datetime", a traceback) or swallowed by a
@@ -97,7 +102,7 @@ def test_a_ctrl_c_while_the_subcommands_import_is_noted_and_honoured_after_them(
             "code = cli.main(['sim', '--help'])\n"
             "assert handlers and all(h is cli._note_early_sigint for h in handlers), handlers\n"
             "raise SystemExit(code)\n")
-    done = subprocess.run([sys.executable, "-c", code], cwd=REPO, capture_output=True, text=True, timeout=120)
+    done = _python(code)
     assert done.returncode == 130, done.stderr
     assert done.stderr.strip() == "piezoarm sim: interrupted: before it started, nothing written", done.stderr
     assert not done.stdout  # the help was not printed: the Ctrl-C came first
@@ -116,7 +121,7 @@ def test_a_ctrl_c_during_a_lazy_import_comes_after_it() -> None:
             "    done.append('interrupted')\n"
             "assert done == ['imported', 'interrupted'], done\n"
             "assert signal.getsignal(signal.SIGINT) is signal.default_int_handler  # the handler before it\n")
-    done = subprocess.run([sys.executable, "-c", code], cwd=REPO, capture_output=True, text=True, timeout=60)
+    done = _python(code)
     assert done.returncode == 0, done.stderr
 
 
