@@ -344,10 +344,10 @@ def test_plant_alone_publishes_its_topics(start_node: Any, ros_context: Any) -> 
     seen: list[Any] = []
     probe.create_subscription(DiagnosticArray, "/diagnostics", seen.append, 10)
     topics = [f"{NS}/state", f"{NS}/tip_state", f"{NS}/joint_states", "/clock", "/diagnostics"]
+    # the plant's own status: a plant of an earlier test still stopping on a reused domain can
+    # say "finished" meanwhile (seen once in a fresh-clone CI run)
     _spin_until(ros_context, probe, lambda: all(_publishers(probe, t, "plant") for t in topics)
-                and any(s.name.endswith("plant") for m in seen for s in m.status))
-    status = next(s for m in seen for s in m.status if s.name.endswith("plant"))
-    assert status.message == "waiting for peers"
+                and any(s.name.endswith("plant") and s.message == "waiting for peers" for m in seen for s in m.status))
     assert any(i.node_name == "plant" for i in probe.get_subscriptions_info_by_topic(f"{NS}/piezo_voltages"))
     probe.destroy_node()
 
