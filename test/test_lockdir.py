@@ -58,6 +58,29 @@ def test_the_lock_directory_is_private_and_leases_leave_no_lock_files(private_tm
     assert sorted(p.name for p in d.iterdir() if p.suffix == ".lock") == []
 
 
+def test_a_domain_whose_holder_was_killed_is_claimed_last(private_tmp: Path) -> None:
+    """A lease's holder killed with SIGKILL gives nothing back (no release time, its lock file
+    stays) while its nodes may still be stopping on the domain: the next leases pick every
+    other free domain before it, even one given back more recently."""
+    env = dict(os.environ, TMPDIR=str(private_tmp))
+    env.pop("XDG_RUNTIME_DIR", None)
+    holder = subprocess.Popen([sys.executable, "-c", "import sys, time\nfrom piezoarm_ros.launch.lease import DomainLease\n"
+                               "lease = DomainLease()\nprint(lease.domain_id, flush=True)\ntime.sleep(60)\n"],
+                              cwd=REPO, env=env, stdout=subprocess.PIPE, text=True)
+    try:
+        killed = int(holder.stdout.readline())
+    finally:
+        holder.kill()
+        holder.wait()
+    assert (lock_dir() / f"{killed}.lock").exists()  # left behind: not given back
+    for _ in range(3):
+        with DomainLease() as other:  # given back now, more recently than the killed one ever was
+            assert other.domain_id != killed
+    with DomainLease(killed) as again:  # still claimable by name; a clean release removes the file
+        assert again.domain_id == killed
+    assert not (lock_dir() / f"{killed}.lock").exists()
+
+
 def test_xdg_runtime_dir_used_only_when_private(tmp_path: Path, private_tmp: Path,
                                                 monkeypatch: pytest.MonkeyPatch) -> None:
     xdg = tmp_path / "xdg"

@@ -81,9 +81,12 @@ class DomainLease:
             raise ConfigError(f"--domain-id: {domain_id} is not allowed (allowed: 0 to 232)")
         self.directory = lock_dir()
         # given back longest ago first: a domain just given back may still have the last run's
-        # nodes on it for a few seconds (a killed launcher's children exit after it)
+        # nodes on it for a few seconds (a killed launcher's children exit after it). A lock file
+        # still there was not given back (a release removes it): its holder died (SIGKILL) and
+        # its nodes may still be stopping, so such a domain comes last, whatever its last release
         released = _released(self.directory)
-        candidates = [domain_id] if domain_id is not None else sorted(DOMAIN_IDS, key=lambda d: released.get(d, 0.0))
+        candidates = [domain_id] if domain_id is not None else sorted(
+            DOMAIN_IDS, key=lambda d: (os.path.lexists(self.directory / f"{d}.lock"), released.get(d, 0.0)))
         for candidate in candidates:
             path = self.directory / f"{candidate}.lock"
             fd = _claim(path)
