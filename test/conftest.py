@@ -72,11 +72,12 @@ def ros_context(ros_domain: int) -> Iterator[Any]:
         rclpy.try_shutdown(context=ctx)
 
 
-def node_args(node: str, **params: Any) -> list[str]:
-    """``python -m piezoarm_ros.nodes.<node> --ros-args --params-file config/nodes.yaml -p ...``."""
-    from piezoarm_ros.launch.process import node_command
+def node_args(node: str, namespace: str | None = None, **params: Any) -> list[str]:
+    """``python -m piezoarm_ros.nodes.<node> --ros-args --params-file config/nodes.yaml -p ...``
+    (in ``namespace``, default the stack's)."""
+    from piezoarm_ros.launch.process import NAMESPACE, node_command
 
-    return node_command(node, params, params_file=NODES_YAML)
+    return node_command(node, params, namespace or NAMESPACE, params_file=NODES_YAML)
 
 
 @pytest.fixture
@@ -88,8 +89,8 @@ def start_node(ros_env: dict[str, str]) -> Iterator[Any]:
 
     started: list[NodeProcess] = []
 
-    def start(node: str, **params: Any) -> NodeProcess:
-        proc = NodeProcess(node, node_args(node, **params), ros_env, None)
+    def start(node: str, namespace: str | None = None, **params: Any) -> NodeProcess:
+        proc = NodeProcess(node, node_args(node, namespace, **params), ros_env, None)
         started.append(proc)
         return proc
 

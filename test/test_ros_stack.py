@@ -8,6 +8,7 @@ states, tip states and commands for ``k = 0..N`` (``simulate_sampled``'s ``X``, 
 """
 from __future__ import annotations
 
+import os
 import re
 import signal
 import time
@@ -339,16 +340,20 @@ def _publishers(node: Any, topic: str, name: str) -> bool:
 def test_plant_alone_publishes_its_topics(start_node: Any, ros_context: Any) -> None:
     from diagnostic_msgs.msg import DiagnosticArray
 
-    start_node("plant", config=str(TESTBED))
+    # a namespace of its own: in two fresh-clone CI runs a plant status "finished" and then no
+    # "waiting for peers" came from a stack of an earlier test still alive on the reused domain
+    # (its controller and recorder would count as this plant's peers in the stack's namespace)
+    ns = f"/lone_plant_{os.getpid()}"
+    start_node("plant", namespace=ns, config=str(TESTBED))
     probe = _graph_node(ros_context)
     seen: list[Any] = []
     probe.create_subscription(DiagnosticArray, "/diagnostics", seen.append, 10)
-    topics = [f"{NS}/state", f"{NS}/tip_state", f"{NS}/joint_states", "/clock", "/diagnostics"]
-    # the plant's own status: a plant of an earlier test still stopping on a reused domain can
-    # say "finished" meanwhile (seen once in a fresh-clone CI run)
+    topics = [f"{ns}/state", f"{ns}/tip_state", f"{ns}/joint_states", "/clock", "/diagnostics"]
     _spin_until(ros_context, probe, lambda: all(_publishers(probe, t, "plant") for t in topics)
-                and any(s.name.endswith("plant") and s.message == "waiting for peers" for m in seen for s in m.status))
-    assert any(i.node_name == "plant" for i in probe.get_subscriptions_info_by_topic(f"{NS}/piezo_voltages"))
+                and any(s.name == f"{ns}/plant: plant" for m in seen for s in m.status))
+    status = next(s for m in seen for s in m.status if s.name == f"{ns}/plant: plant")
+    assert status.message == "waiting for peers"
+    assert any(i.node_name == "plant" for i in probe.get_subscriptions_info_by_topic(f"{ns}/piezo_voltages"))
     probe.destroy_node()
 
 
