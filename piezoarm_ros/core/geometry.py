@@ -38,47 +38,43 @@ def _full_displacements(arm: Arm, x: np.ndarray) -> np.ndarray:
 def element_points(arm: Arm, disp: np.ndarray, element_index: int, amplification: float,
                    samples: int) -> np.ndarray:
     """``samples + 1`` drawn points (x, y) of one element, from node ``i`` to node ``j``."""
-    e = arm.structure.elements[element_index]
-    a, b = arm.structure.nodes[e.i], arm.structure.nodes[e.j]
-    length = float(np.hypot(b.x - a.x, b.y - a.y))
-    t = np.array([b.x - a.x, b.y - a.y]) / length
-    n = np.array([-t[1], t[0]])
-    di, dj = disp[e.i], disp[e.j]
-    ui, vi = di[:2] @ t, di[:2] @ n
-    uj, vj = dj[:2] @ t, dj[:2] @ n
-    xi = np.linspace(0.0, 1.0, samples + 1)
-    n1, n2, n3, n4 = _shape(xi)
-    u = (1 - xi) * ui + xi * uj
-    v = n1 * vi + n2 * length * di[2] + n3 * vj + n4 * length * dj[2]
-    base = np.array([a.x, a.y]) + np.outer(xi * length, t)
-    return base + amplification * (np.outer(u, t) + np.outer(v, n))
+    base, local, dofs = _element_map(arm, element_index, samples)
+    return base + amplification * (local @ np.asarray(disp).ravel()[dofs]).reshape(-1, 2)
 
 
 def _link_of(label: str) -> str:
     return "upper_arm" if int(label.split(".")[0]) >= 6 else "forearm"
 
 
+def _polylines(arm: Arm) -> list[list[int]]:
+    """The elements (indices, in order) of each drawn polyline: the links (``LINKS`` order), then
+    each patch (``piezo.elements`` order)."""
+    lines: list[list[int]] = [[] for _ in LINKS] + [[] for _ in arm.patch_elements]
+    for k, e in enumerate(arm.structure.elements):
+        lines[LINKS.index(_link_of(e.label))].append(k)
+        if e.patch is not None:
+            lines[len(LINKS) + e.patch].append(k)
+    return lines
+
+
+def _polyline(arm: Arm, disp: np.ndarray, elements: list[int], amplification: float, samples: int) -> np.ndarray:
+    """The drawn points of consecutive elements, each following one starting where the last ended."""
+    pts = [element_points(arm, disp, k, amplification, samples) for k in elements]
+    return np.vstack([pts[0]] + [p[1:] for p in pts[1:]])
+
+
 def centerlines(arm: Arm, x: np.ndarray, amplification: float = 1.0, samples: int = 8) -> dict[str, np.ndarray]:
     """The drawn centre line of each link (``LINKS``), shoulder to elbow and elbow to wrist,
     through every FE node with ``samples`` segments per element (k x 2, m)."""
     disp = _full_displacements(arm, x)
-    out: dict[str, list[np.ndarray]] = {name: [] for name in LINKS}
-    for k, e in enumerate(arm.structure.elements):
-        pts = element_points(arm, disp, k, amplification, samples)
-        seq = out[_link_of(e.label)]
-        seq.append(pts if not seq else pts[1:])
-    return {name: np.vstack(parts) for name, parts in out.items()}
+    return {name: _polyline(arm, disp, elements, amplification, samples)
+            for name, elements in zip(LINKS, _polylines(arm))}
 
 
 def patch_lines(arm: Arm, x: np.ndarray, amplification: float = 1.0, samples: int = 8) -> list[np.ndarray]:
     """The drawn centre line of each patch's element(s), in ``piezo.elements`` order."""
     disp = _full_displacements(arm, x)
-    lines: list[list[np.ndarray]] = [[] for _ in arm.patch_elements]
-    for k, e in enumerate(arm.structure.elements):
-        if e.patch is not None:
-            pts = element_points(arm, disp, k, amplification, samples)
-            lines[e.patch].append(pts if not lines[e.patch] else pts[1:])
-    return [np.vstack(parts) for parts in lines]
+    return [_polyline(arm, disp, elements, amplification, samples) for elements in _polylines(arm)[len(LINKS):]]
 
 
 def node_position(arm: Arm, x: np.ndarray, label: str, amplification: float = 1.0) -> np.ndarray:
@@ -90,7 +86,8 @@ def node_position(arm: Arm, x: np.ndarray, label: str, amplification: float = 1.
 
 
 def _element_map(arm: Arm, element_index: int, samples: int) -> tuple[np.ndarray, np.ndarray, list[int]]:
-    """:func:`element_points` as a linear map: the rest points ((samples + 1) x 2), the matrix
+    """One element's ``samples + 1`` drawn points (the module docstring's formula) as a linear map,
+    for :func:`element_points` and :func:`drawing_map`: the rest points ((samples + 1) x 2), the matrix
     (2 (samples + 1) x 6, rows x0, y0, x1, ...) taking the element's six global nodal DOFs
     ``(u_i, v_i, θ_i, u_j, v_j, θ_j)`` to the points' displacements, and those DOFs' indices."""
     e = arm.structure.elements[element_index]
@@ -124,15 +121,10 @@ def drawing_map(arm: Arm, samples: int = 8) -> tuple[np.ndarray, Any, list[int]]
     """
     import scipy.sparse as sp
 
-    polylines: list[list[int]] = [[] for _ in LINKS] + [[] for _ in arm.patch_elements]
-    for k, e in enumerate(arm.structure.elements):
-        polylines[LINKS.index(_link_of(e.label))].append(k)
-        if e.patch is not None:
-            polylines[len(LINKS) + e.patch].append(k)
     rest, rows, cols, vals, sizes = [], [], [], [], []
     point = 0
-    for elements in polylines:
-        size = 0
+    for elements in _polylines(arm):
+        start = point
         for m, k in enumerate(elements):
             base, local, dofs = _element_map(arm, k, samples)
             first = 0 if m == 0 else 1  # a following element starts where the last one ended
@@ -143,8 +135,7 @@ def drawing_map(arm: Arm, samples: int = 8) -> tuple[np.ndarray, Any, list[int]]
             cols.append(np.asarray(dofs)[c])
             vals.append(block[r, c])
             point += len(base) - first
-            size += len(base) - first
-        sizes.append(size)
+        sizes.append(point - start)
     for label in JOINT_NODES.values():
         i = arm.node_index[label]
         nd = arm.structure.nodes[i]
