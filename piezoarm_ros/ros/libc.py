@@ -5,6 +5,7 @@ import os
 import re
 import signal
 import sys
+import threading
 from pathlib import Path
 from typing import Any
 
@@ -67,13 +68,24 @@ def set_fifo_priority(priority: int) -> str | None:
         return None
     if not hasattr(os, "sched_setscheduler"):
         return "SCHED_FIFO is not available on this platform"
-    if thread_policy() == os.SCHED_FIFO and os.sched_getparam(0).sched_priority >= priority:
+    if _realtime_at_least(0, priority, (os.SCHED_FIFO,)):
         return None  # already as high (two nodes sharing a thread in a composed process): never lowered
     try:  # processes started from this thread begin with the normal policy (SCHED_RESET_ON_FORK)
         os.sched_setscheduler(0, os.SCHED_FIFO | _RESET_ON_FORK, os.sched_param(priority))
     except OSError as exc:
-        return f"SCHED_FIFO priority {priority} refused ({exc.strerror}; needs CAP_SYS_NICE or an rtprio limit)"
+        return _refused(priority, exc)
     return None
+
+
+def _realtime_at_least(tid: int, priority: int, policies: tuple[int, ...] | None = None) -> bool:
+    """Thread ``tid`` (0: the calling one) runs under one of ``policies`` (default SCHED_FIFO and
+    SCHED_RR) at ``priority`` or higher."""
+    return (thread_policy(tid) in (policies or (os.SCHED_FIFO, os.SCHED_RR))
+            and os.sched_getparam(tid).sched_priority >= priority)
+
+
+def _refused(priority: int, exc: OSError) -> str:
+    return f"SCHED_FIFO priority {priority} refused ({exc.strerror}; needs CAP_SYS_NICE or an rtprio limit)"
 
 
 _RAISED_THREADS: set[int] = set()
@@ -105,32 +117,29 @@ def set_other_threads_fifo(priority: int, names: re.Pattern[str] = RECEPTION_THR
         return None
     if not hasattr(os, "sched_setscheduler") or not os.path.isdir("/proc/self/task"):
         return "SCHED_FIFO for the other threads is not available on this platform"
-    import threading
-
     me = threading.get_native_id()
     for name in os.listdir("/proc/self/task"):
         tid = int(name)
         try:
             if tid == me or not names.fullmatch(Path(f"/proc/self/task/{tid}/comm").read_text().strip()):
                 continue
-            if (os.sched_getscheduler(tid) & ~_RESET_ON_FORK in (os.SCHED_FIFO, os.SCHED_RR)
-                    and os.sched_getparam(tid).sched_priority >= priority):
+            if _realtime_at_least(tid, priority):
                 continue
             os.sched_setscheduler(tid, os.SCHED_FIFO | _RESET_ON_FORK, os.sched_param(priority))
         except (ProcessLookupError, FileNotFoundError):  # the thread ended meanwhile
             continue
         except OSError as exc:
-            return f"SCHED_FIFO priority {priority} refused ({exc.strerror}; needs CAP_SYS_NICE or an rtprio limit)"
+            return _refused(priority, exc)
         _RAISED_THREADS.add(tid)
     return None
 
 
-def thread_policy() -> int | None:
-    """The calling thread's scheduling policy (``os.SCHED_*``, without the reset-on-fork flag);
-    None where there is no ``sched_getscheduler``."""
+def thread_policy(tid: int = 0) -> int | None:
+    """Thread ``tid``'s scheduling policy (0: the calling thread; ``os.SCHED_*``, without the
+    reset-on-fork flag); None where there is no ``sched_getscheduler``."""
     if not hasattr(os, "sched_getscheduler"):
         return None
-    return os.sched_getscheduler(0) & ~_RESET_ON_FORK
+    return os.sched_getscheduler(tid) & ~_RESET_ON_FORK
 
 
 def normal_scheduling() -> None:
