@@ -13,7 +13,10 @@ Run: ``python bench/bench_compose.py [--quick] [--write bench/RESULTS_compose.md
    measured in the same run; the stack at refine 1 (full plant) and at refine 20 with the modal
    plant (50 modes). Targets: ticks on time ≥ the loop's fraction minus 1 point, the same at
    refine 20 as at refine 1; round trip p50 ≤ 1.5x the ping-pong's mean exchange. Each run's
-   CPU steal (the hypervisor's share, ``/proc/stat``) is reported beside it.
+   CPU steal (the hypervisor's share, ``/proc/stat``) is reported beside it. The nodes hold a CPU
+   wake-up latency request by default (``cpu_latency_us`` 0, :mod:`piezoarm_ros.ros.cpu_latency`): the
+   anchors are measured both without it and under it (the bench holds the same request), each run
+   is held to the anchors of its own condition, and one refine-1 run without the request shows its effect.
 """
 from __future__ import annotations
 
@@ -31,7 +34,8 @@ import yaml
 
 sys.path.insert(0, str(Path(__file__).resolve().parent))
 from bench_ros import (  # noqa: E402
-    CONFIG, N_CMD, N_STATE, StealMeter, lockstep_rate, machine, pingpong_rate, realtime_run, sleep_loop_jitter,
+    CONFIG, N_CMD, N_STATE, StealMeter, cpu_latency_request, lockstep_rate, machine, pingpong_rate, realtime_run,
+    sleep_loop_jitter,
 )
 
 from piezoarm_ros.launch.dds import ros_env  # noqa: E402
@@ -180,18 +184,31 @@ def main() -> int:
 
         say(f"## Realtime at 1 kHz, {args.realtime_s:g} s per run, recording (three processes, then composed)")
         say()
-        with StealMeter() as floor_steal:
-            floor = sleep_loop_jitter(min(args.realtime_s, 20.0))
-        exchange_us = 1e6 / pingpong_rate(args.steps)
+        # the anchors twice: idle states as the system sets them, and under the request the
+        # realtime nodes hold by default (cpu_latency_us 0); each run is held to the anchors of its own condition
+        floor, floor_steal, exchange_us = {}, {}, {}
+        for cond, us in (("none", -1), ("held", 0)):
+            with cpu_latency_request(us) as refused:
+                if refused:
+                    say(f"CPU latency request refused: {refused}.")
+                with StealMeter() as meter:
+                    floor[cond] = sleep_loop_jitter(min(args.realtime_s, 20.0))
+                floor_steal[cond] = meter.share
+                exchange_us[cond] = 1e6 / pingpong_rate(args.steps)
         fine = fine_modal_config(work)
         r1, r20 = "refine 1, full plant (76 states)", "refine 20, modal plant, 50 modes (1216 states)"
-        runs = {r1: (CONFIG, False), r20: (fine, False), f"{r1}, composed": (CONFIG, True),
-                f"{r20}, composed": (fine, True)}
+        no_request = {"plant": {"cpu_latency_us": -1}, "controller": {"cpu_latency_us": -1}}
+        runs = {r1: (CONFIG, False, None), r20: (fine, False, None), f"{r1}, composed": (CONFIG, True, None),
+                f"{r20}, composed": (fine, True, None), f"{r1}, no CPU latency request": (CONFIG, False, no_request)}
+        cond_of = {label: "none" if params else "held" for label, (_, _, params) in runs.items()}
         rt, steal = {}, {}
-        for label, (config, compose) in runs.items():
+        for label, (config, compose, params) in runs.items():
             with StealMeter() as meter:
-                rt[label] = realtime_run(args.realtime_s, work, config, compose=compose)
+                rt[label] = realtime_run(args.realtime_s, work, config, compose=compose, params=params)
             steal[label] = meter.share
+        say("Every run at the shipped defaults (the plant and the controller hold the CPU latency request "
+            "`cpu_latency_us` 0: idle CPUs poll while the run lasts), the last with `cpu_latency_us` -1 (no request).")
+        say()
         say("| run | ticks | on time (≤ 0.5 ms) | period p50/p99/max µs | round trip p50/p99 µs | late | "
             "watchdog trips | recorder loss | CPU steal |")
         say("|---|---|---|---|---|---|---|---|---|")
@@ -204,23 +221,29 @@ def main() -> int:
                 f"{p.get('round_trip_p99_us')} | {p.get('commands_late')} | {p.get('watchdog_trips')} | "
                 f"{sum(r['loss'].values())} | {100 * steal[label]:.1f}% |")
         say()
-        say(f"Same run: plain-Python 1 kHz loop {100 * floor['on_time']:.2f}% on time (lateness p99 "
-            f"{floor['p99_us']:.0f} µs, max {floor['max_us']:.0f} µs; CPU steal {100 * floor_steal.share:.1f}%); two-process ping-pong mean exchange "
-            f"{exchange_us:.0f} µs.")
+        say("| anchor (same run) | plain-Python 1 kHz loop on time | its lateness p99 / max µs | its CPU steal | "
+            "two-process ping-pong mean exchange |")
+        say("|---|---|---|---|---|")
+        for cond, text in (("none", "idle states as the system sets them"),
+                           ("held", "under the CPU latency request (0 µs)")):
+            f = floor[cond]
+            say(f"| {text} | {100 * f['on_time']:.2f}% | {f['p99_us']:.0f} / {f['max_us']:.0f} | "
+                f"{100 * floor_steal[cond]:.1f}% | {exchange_us[cond]:.0f} µs |")
         say()
-        say("| target | measured | met |")
+        say("| target (against the anchors of the run's own condition) | measured | met |")
         say("|---|---|---|")
         for label, frac in on_time.items():
-            say(f"| {label}: on time ≥ loop − 1 point ({100 * floor['on_time'] - 1:.2f}%) | {100 * frac:.2f}% | "
-                f"{'yes' if 100 * frac >= 100 * floor['on_time'] - 1 else 'no'} |")
+            loop = 100 * floor[cond_of[label]]["on_time"]
+            say(f"| {label}: on time ≥ loop − 1 point ({loop - 1:.2f}%) | {100 * frac:.2f}% | "
+                f"{'yes' if 100 * frac >= loop - 1 else 'no'} |")
         for tail in ("", ", composed"):
             f1, f20 = on_time[r1 + tail], on_time[r20 + tail]
             say(f"| refine 20 modal keeps the on-time fraction of refine 1 (within 1 point){tail} | {100 * f20:.2f}% "
                 f"vs {100 * f1:.2f}% | {'yes' if 100 * (f1 - f20) <= 1 else 'no'} |")
         for label, r in rt.items():
-            p50 = float(r["plant"].get("round_trip_p50_us", "nan"))
-            say(f"| {label}: round trip p50 ≤ 1.5x mean exchange ({1.5 * exchange_us:.0f} µs) | {p50:.0f} µs | "
-                f"{'yes' if p50 <= 1.5 * exchange_us else 'no'} |")
+            p50, ex = float(r["plant"].get("round_trip_p50_us", "nan")), exchange_us[cond_of[label]]
+            say(f"| {label}: round trip p50 ≤ 1.5x mean exchange ({1.5 * ex:.0f} µs) | {p50:.0f} µs | "
+                f"{'yes' if p50 <= 1.5 * ex else 'no'} |")
         say()
         say(f"Load average at the end: {' '.join(f'{x:.2f}' for x in os.getloadavg())}.")
     if args.write:

@@ -21,6 +21,7 @@ Every ROS part runs on a domain of its own (``DomainLease``) with localhost disc
 from __future__ import annotations
 
 import argparse
+import contextlib
 import importlib.metadata
 import json
 import os
@@ -31,6 +32,7 @@ import subprocess
 import sys
 import tempfile
 import time
+from collections.abc import Iterator
 from pathlib import Path
 from typing import Any
 
@@ -242,11 +244,12 @@ def lockstep_rate_unrecorded(steps: int) -> float:
     return float(m.group(1))
 
 
-def realtime_run(seconds: float, work: Path, config: Path = CONFIG, compose: bool = False) -> dict[str, Any]:
+def realtime_run(seconds: float, work: Path, config: Path = CONFIG, compose: bool = False,
+                 params: dict[str, dict[str, Any]] | None = None) -> dict[str, Any]:
     """A recorded realtime run of ``config``: the plant's timing and the recorder's loss per topic."""
     out = work / f"realtime_{time.monotonic_ns()}"
     result = run_sim(config, out, duration_s=seconds, mode="realtime", log=None, timeout_s=seconds * 3 + 300,
-                     compose=compose)
+                     compose=compose, params=params)
     plant = last_status(out, "plant")
     ctrl = last_status(out, "controller")
     n = int(round(seconds * 1000)) + 1
@@ -278,6 +281,20 @@ def recorder_keeps(rate: float, seconds: float, work: Path, topics: int = 4) -> 
     with BagReader(out) as reader:
         recorded = sum(i.message_count for t, i in reader.topics.items() if "flood_" in t)
     return int(m.group(1)), recorded, float(m.group(2))
+
+
+@contextlib.contextmanager
+def cpu_latency_request(us: int) -> Iterator[str | None]:
+    """The bench process holds the CPU wake-up latency request the realtime nodes hold by default
+    (``cpu_latency_us``, :mod:`piezoarm_ros.ros.cpu_latency`), so that an anchor is measured under
+    the same idle states as the stack; yields why not (None: held)."""
+    from piezoarm_ros.ros.cpu_latency import hold_cpu_latency, release_cpu_latency
+
+    refused = hold_cpu_latency(us)
+    try:
+        yield refused
+    finally:
+        release_cpu_latency()
 
 
 def sleep_loop_jitter(seconds: float, dt: float = 1e-3) -> dict[str, float]:

@@ -1,11 +1,13 @@
 """The realtime plant's and controller's loop threads under ``SCHED_FIFO`` (``realtime_priority``) and their
 DDS reception threads below them (``middleware_priority``), read back from the kernel (``/proc/PID/stat``,
 ``sched_getscheduler``), and the one warning where the policy is refused (the process started
-without ``CAP_SYS_NICE`` by ``setpriv``)."""
+without ``CAP_SYS_NICE`` by ``setpriv``); their CPU wake-up latency request (``cpu_latency_us``),
+read back from the kernel's ``/dev/cpu_dma_latency``."""
 from __future__ import annotations
 
 import os
 import shutil
+import struct
 import subprocess
 import sys
 import time
@@ -16,6 +18,7 @@ import pytest
 from conftest import REPO, TESTBED
 
 from piezoarm_ros.launch.process import launched_nodes
+from piezoarm_ros.ros.cpu_latency import PATH as CPU_LATENCY_DEVICE
 from piezoarm_ros.ros.libc import RECEPTION_THREADS
 
 SCHED_FIFO = 1  # the policy field of /proc/PID/stat (sched.h)
@@ -71,6 +74,39 @@ def test_set_other_threads_fifo_raises_the_reception_threads_and_normal_scheduli
     _in_a_fresh_process(code)
 
 
+def _kernel_cpu_latency_us() -> int:
+    """The CPU wake-up latency bound in force (µs), as the kernel's PM QoS device reports it."""
+    return struct.unpack("=i", Path(CPU_LATENCY_DEVICE).read_bytes()[:4])[0]
+
+
+needs_pm_qos = pytest.mark.skipif(not os.access(CPU_LATENCY_DEVICE, os.R_OK | os.W_OK),
+                                  reason=f"needs read and write access to {CPU_LATENCY_DEVICE}")
+
+
+@needs_pm_qos
+def test_a_cpu_latency_request_is_in_force_while_held_and_withdrawn_on_release() -> None:
+    code = ("import struct\nfrom piezoarm_ros.ros.cpu_latency import held_cpu_latency, hold_cpu_latency, "
+            "release_cpu_latency\n"
+            "def kernel(): return struct.unpack('=i', open('/dev/cpu_dma_latency', 'rb').read(4))[0]\n"
+            "before = kernel()\n"
+            "assert before > 7, before  # nothing else asks for as little during the test\n"
+            "assert hold_cpu_latency(7) is None and kernel() == 7 and held_cpu_latency() == 7\n"
+            "assert hold_cpu_latency(9) is None and kernel() == 7  # a higher bound does not loosen it\n"
+            "assert hold_cpu_latency(0) is None and kernel() == 0  # a lower one tightens it\n"
+            "release_cpu_latency()\n"
+            "assert kernel() == before and held_cpu_latency() is None\n"
+            "assert hold_cpu_latency(-1) is None and kernel() == before  # -1: no request\n")
+    _in_a_fresh_process(code)
+
+
+def test_a_refused_cpu_latency_request_is_one_line_and_changes_nothing(tmp_path: Path) -> None:
+    from piezoarm_ros.ros.cpu_latency import held_cpu_latency, hold_cpu_latency
+
+    why = hold_cpu_latency(0, path=str(tmp_path / "no_such_device"))
+    assert why is not None and why.startswith(f"cannot open {tmp_path / 'no_such_device'} (No such file")
+    assert "\n" not in why and held_cpu_latency() is None
+
+
 pytest.importorskip("rclpy")
 
 
@@ -79,9 +115,12 @@ def _dds_threads(pid: int, reception: bool) -> dict[int, tuple[int, int]]:
     reception threads (``dds.udp.<port>``, ``dds.shm.<port>``) or the others."""
     found = {}
     for t in Path(f"/proc/{pid}/task").iterdir():
-        name = (t / "comm").read_text().strip()
-        if name.startswith("dds.") and bool(RECEPTION_THREADS.fullmatch(name)) == reception:
-            found[int(t.name)] = _policy(int(t.name))
+        try:
+            name = (t / "comm").read_text().strip()
+            if name.startswith("dds.") and bool(RECEPTION_THREADS.fullmatch(name)) == reception:
+                found[int(t.name)] = _policy(int(t.name))
+        except FileNotFoundError:  # the thread ended meanwhile
+            continue
     return found
 
 
@@ -106,9 +145,13 @@ def test_the_realtime_loops_tick_under_sched_fifo_with_their_reception_threads_b
     for pid in expected:  # the event thread and the other DDS threads keep the normal policy
         others = _dds_threads(pid, reception=False)
         assert others and all(policy[0] != SCHED_FIFO for policy in others.values())
+    if os.access(CPU_LATENCY_DEVICE, os.R_OK | os.W_OK):  # cpu_latency_us 0 (the default) is held by both loops
+        for pid in expected:
+            assert CPU_LATENCY_DEVICE in {os.path.realpath(fd) for fd in Path(f"/proc/{pid}/fd").iterdir()}
+        assert _kernel_cpu_latency_us() == 0
     code, _, err = run.finish()
     assert code == 0, err
-    assert "priority" not in err
+    assert "priority" not in err and "cpu_latency_us" not in err
 
 
 def test_a_middleware_priority_not_below_the_loop_is_refused_in_one_line(ros_env: dict[str, str],

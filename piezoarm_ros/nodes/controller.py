@@ -37,6 +37,7 @@ from std_msgs.msg import Float64MultiArray
 from ..core.lqr import damping_ratios, design_lqr
 from ..core.model import TORQUE_NAMES
 from ..protocol import DIAGNOSTICS_TOPIC, DIAGNOSTICS_TYPE, MODES, TORQUE_TOPIC, VOLTAGE_TOPIC
+from ..ros.cpu_latency import CPU_LATENCY_HELP
 from ..ros.diagnostics import FaultCounter, diagnostic_array, diagnostic_status
 from ..ros.params import load_model, param
 from ..ros.qos import DIAGNOSTICS_QOS, stream_qos
@@ -61,6 +62,7 @@ class ControllerParams:
     middleware_priority: int = param("realtime: with realtime_priority, the middleware's reception threads (Fast "
                                      "DDS dds.udp/shm.<port>) under SCHED_FIFO at this priority, below "
                                      "the loop's (0, the default = they keep normal scheduling)", 0, lo=0, hi=98)
+    cpu_latency_us: int = param(CPU_LATENCY_HELP, 0, lo=-1, hi=10_000_000)
 
 
 class Controller(PiezoNode):
@@ -129,7 +131,8 @@ class Controller(PiezoNode):
             return
         tag, x = checked
         if not self.answered and self.params.mode == "realtime":  # every thread of the node exists by now
-            self.raise_loop_priority(self.params.realtime_priority, self.params.middleware_priority)
+            self.enter_realtime(self.params.realtime_priority, self.params.middleware_priority,
+                                self.params.cpu_latency_us)
         u = self.feedback.command(tag, x, self.control_enabled)
         m = self._m
         if self._pub_est is not None and tag is not None:

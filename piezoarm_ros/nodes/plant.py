@@ -223,7 +223,7 @@ class Plant(PlantDiagnostics, PiezoNode):
             self._publish_step()
         else:
             set_timer_slack(1e-6)
-            self.raise_loop_priority(self.params.realtime_priority, self.params.middleware_priority)
+            self.enter_realtime(self.params.realtime_priority, self.params.middleware_priority, self.params.cpu_latency_us)
             self._t0 = time.perf_counter()
             self._next_due = self._t0 + self.dt
 

@@ -4,6 +4,7 @@ from __future__ import annotations
 from dataclasses import dataclass
 
 from ..protocol import MODES
+from ..ros.cpu_latency import CPU_LATENCY_HELP
 from ..ros.params import param
 
 DEFAULT_TIMEOUT_S = {"lockstep": 5.0, "realtime": 0.05}
@@ -41,6 +42,7 @@ class PlantParams:
                                      "the loop's: a lock the tick waits for is not held by a thread a busy "
                                      "program keeps off the CPU (0, the default = they keep normal scheduling; 40 "
                                      "measured in bench/RESULTS_compose.md)", 0, lo=0, hi=98)
+    cpu_latency_us: int = param(CPU_LATENCY_HELP, 0, lo=-1, hi=10_000_000)
     untagged_from: tuple[str, ...] = param("realtime: nodes (/ns/name or name) whose untagged commands are applied "
                                            "while they are the only publishers of piezo_voltages (empty: none; "
                                            "lockstep never applies one)", ())

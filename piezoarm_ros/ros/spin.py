@@ -28,6 +28,7 @@ from rclpy.signals import SignalHandlerOptions
 
 from ..errors import ConfigError, PiezoarmError, one_line
 from ..protocol import DEFAULT_NAMESPACE
+from .cpu_latency import hold_cpu_latency, release_cpu_latency
 from .inputs import TAKE_PER_PASS, DirectInputs, DirectSubscription, RCLError, input_path
 from .libc import follow_launcher, normal_scheduling, set_fifo_priority, set_other_threads_fifo
 from .params import declare_params
@@ -76,8 +77,10 @@ class PiezoNode(Node):
         return self.inputs.subscribe(self, msg_type, topic, qos, callback, with_info=with_info)
 
     def destroy_node(self) -> None:
-        """Destroy the direct subscriptions, then the node; the thread back under normal scheduling."""
+        """Destroy the direct subscriptions, then the node; the thread back under normal scheduling,
+        the CPU latency request withdrawn."""
         normal_scheduling()
+        release_cpu_latency()
         self.inputs.destroy()
         super().destroy_node()
 
@@ -92,11 +95,15 @@ class PiezoNode(Node):
         """Called after a batch of this node's inputs was taken (a composed process, see
         :attr:`batch_period_s`); the recorder writes the batch here."""
 
-    def raise_loop_priority(self, priority: int, middleware_priority: int = 0) -> None:
-        """The calling thread (the node's loop) under SCHED_FIFO at ``priority``
-        (:func:`~.libc.set_fifo_priority`; 0: as it is), and then the middleware's reception
-        threads at ``middleware_priority`` (:func:`~.libc.set_other_threads_fifo`; 0: as they are);
-        one warning where that is refused. Back to normal scheduling in :meth:`destroy_node`."""
+    def enter_realtime(self, priority: int, middleware_priority: int = 0, cpu_latency_us: int = -1) -> None:
+        """The node's loop goes real-time: the calling thread (the loop) under SCHED_FIFO at
+        ``priority`` (:func:`~.libc.set_fifo_priority`; 0: as it is), then the middleware's
+        reception threads at ``middleware_priority`` (:func:`~.libc.set_other_threads_fifo`; 0: as
+        they are), and CPU wake-ups within ``cpu_latency_us`` µs for as long as the node lives
+        (:func:`~.cpu_latency.hold_cpu_latency`; -1: no request). One warning for each part that
+        is refused; all of it undone in :meth:`destroy_node`."""
+        if (refused := hold_cpu_latency(cpu_latency_us)) is not None:
+            self.get_logger().warning(f"cpu_latency_us: {refused}")
         refused = set_fifo_priority(priority)
         if refused is not None:
             self.get_logger().warning(f"realtime_priority: {refused}; the loop runs with normal scheduling")
