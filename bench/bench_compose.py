@@ -209,7 +209,7 @@ def main() -> int:
         say("Every run at the shipped defaults (the plant and the controller hold the CPU latency request "
             "`cpu_latency_us` 0: idle CPUs poll while the run lasts), the last with `cpu_latency_us` -1 (no request).")
         say()
-        say("| run | ticks | on time (≤ 0.5 ms) | period p50/p99/max µs | round trip p50/p99 µs | late | "
+        say("| run | ticks | on time (≤ 0.5 ms) | period p50/p99/max µs | round trip p50/p99 µs (at arrival) | late | "
             "watchdog trips | recorder loss | CPU steal |")
         say("|---|---|---|---|---|---|---|---|---|")
         on_time = {}
@@ -218,7 +218,7 @@ def main() -> int:
             on_time[label] = float(p.get("ticks_on_time_fraction", "nan"))
             say(f"| {label} | {p.get('ticks')} | {100 * on_time[label]:.2f}% | {p.get('period_p50_us')}/"
                 f"{p.get('period_p99_us')}/{float(p.get('period_max_us', 'nan')):.0f} | {p.get('round_trip_p50_us')}/"
-                f"{p.get('round_trip_p99_us')} | {p.get('commands_late')} | {p.get('watchdog_trips')} | "
+                f"{p.get('round_trip_p99_us')} ({p.get('round_trip_arrival_p50_us')}/{p.get('round_trip_arrival_p99_us')}) | {p.get('commands_late')} | {p.get('watchdog_trips')} | "
                 f"{sum(r['loss'].values())} | {100 * steal[label]:.1f}% |")
         say()
         say("| anchor (same run) | plain-Python 1 kHz loop on time | its lateness p99 / max µs | its CPU steal | "
@@ -241,9 +241,11 @@ def main() -> int:
             say(f"| refine 20 modal keeps the on-time fraction of refine 1 (within 1 point){tail} | {100 * f20:.2f}% "
                 f"vs {100 * f1:.2f}% | {'yes' if 100 * (f1 - f20) <= 1 else 'no'} |")
         for label, r in rt.items():
-            p50, ex = float(r["plant"].get("round_trip_p50_us", "nan")), exchange_us[cond_of[label]]
-            say(f"| {label}: round trip p50 ≤ 1.5x mean exchange ({1.5 * ex:.0f} µs) | {p50:.0f} µs | "
-                f"{'yes' if p50 <= 1.5 * ex else 'no'} |")
+            ex = exchange_us[cond_of[label]]
+            for key, how in (("round_trip_p50_us", "to the loop's take"), ("round_trip_arrival_p50_us", "at arrival")):
+                p50 = float(r["plant"].get(key, "nan"))
+                say(f"| {label}: round trip p50 ({how}) ≤ 1.5x mean exchange ({1.5 * ex:.0f} µs) | {p50:.0f} µs | "
+                    f"{'yes' if p50 <= 1.5 * ex else 'no'} |")
         say()
         say(f"Load average at the end: {' '.join(f'{x:.2f}' for x in os.getloadavg())}.")
     if args.write:

@@ -8,6 +8,7 @@ states, tip states and commands for ``k = 0..N`` (``simulate_sampled``'s ``X``, 
 """
 from __future__ import annotations
 
+import json
 import os
 import re
 import signal
@@ -239,6 +240,11 @@ def test_realtime_run_completes_and_records(tmp_path: Path) -> None:
     assert 0 < result.counts[f"{NS}/piezo_voltages"] <= 1501
     assert result.counts["/diagnostics"] >= 1
     assert np.isfinite(result.summary.rms_x) and result.summary.peak_v <= 1000.0
+    # the round trip at the plant's reader (the rmw's received timestamp) is part of the one to
+    # the loop's take: positive, and not longer (both in 5 µs bins)
+    figures = json.loads((tmp_path / "rt" / "run.json").read_text())
+    assert figures["round_trips"] > 0
+    assert 0 < figures["round_trip_arrival_p50_us"] <= figures["round_trip_p50_us"]
 
 
 @pytest.mark.parametrize("sig", [signal.SIGINT, signal.SIGTERM], ids=["SIGINT", "SIGTERM"])

@@ -39,7 +39,7 @@ from ..core.modal_plant import ModalPlant
 from ..core.runlimits import check_steps
 from . import PLANT_RUNNING, announce_ready
 from .commands import CommandStream, CommandStreams
-from .plant_diagnostics import ON_TIME_US, PlantDiagnostics
+from .plant_diagnostics import ON_TIME_US, PlantDiagnostics, RoundTrips
 from .plant_params import DEFAULT_TIMEOUT_S, PlantParams
 from .sensing import PlantSensing, sensors_enabled
 from ..protocol import (
@@ -57,7 +57,6 @@ from ..ros.qos import DIAGNOSTICS_QOS, stream_qos
 from ..ros.spin import PiezoNode, check_priorities, run_node
 from ..ros.wire import ArrayWire, ClockWire, JointStateWire, aligned, aligned_empty, decode_checked, stamp
 
-RING = 4096  # publish times kept for round-trip matching (steps)
 JOINT_FRAME = "world"
 
 
@@ -122,8 +121,8 @@ class Plant(PlantDiagnostics, PiezoNode):
         self._no_torques = np.zeros(2)
         self._diag_every = max(1, int(round(p.diagnostics_period_s / self.dt)))
         self._sub_cmd = self.create_direct_subscription(
-            Float64MultiArray, VOLTAGE_TOPIC, self._on_command,
-            stream_qos(p.mode, depth=p.qos_depth, subscriber_newest=p.mode == "realtime"))
+            Float64MultiArray, VOLTAGE_TOPIC, self._on_voltages,
+            stream_qos(p.mode, depth=p.qos_depth, subscriber_newest=p.mode == "realtime"), with_info=True)
         self._voltage_topic = self._sub_cmd.topic_name
         self.streams.voltages.senders = UntaggedSenders(self, self._voltage_topic, p.untagged_from,
                                                         self._sub_cmd.get_publisher_count)
@@ -153,13 +152,13 @@ class Plant(PlantDiagnostics, PiezoNode):
         self._run_started = math.nan
         self.wall_s = math.nan
         self._started_waiting = time.monotonic()
-        self._pub_times = np.full(RING, math.nan)
+        self.round_trips = RoundTrips()
+        self._received_ns = 0  # the rmw's received timestamp of the voltage command being handled
         self._t0 = 0.0
         self._last_tick = math.nan
         self._ticks = 0
         self.period_us = Histogram()
         self.lateness_us = Histogram()
-        self.rtt_us = Histogram()
         self._next_due = math.nan
         self.busy_wait_s = p.busy_wait_s if p.mode == "realtime" else 0.0
         self._ready_timer = self.create_timer(0.02, self._check_ready)
@@ -248,7 +247,7 @@ class Plant(PlantDiagnostics, PiezoNode):
         data = self._wire_state.encode(k, x)
         self._awaiting = True
         self.streams.begin_step()
-        self._pub_times[k % RING] = time.perf_counter()
+        self.round_trips.sent(k)
         if not self.publish_waiting(self._pub_state, data):
             return
         if self._sensing is not None:
@@ -309,7 +308,7 @@ class Plant(PlantDiagnostics, PiezoNode):
                 return
             self._awaiting = False
             if tag is not None:
-                self.rtt_us.add((now - self._pub_times[tag % RING]) * 1e6)
+                self.round_trips.answered(tag, now)
             if self.n_steps is not None and self.k >= self.n_steps:
                 self._end()
                 return
@@ -319,10 +318,12 @@ class Plant(PlantDiagnostics, PiezoNode):
         # realtime: hold the newest command (accept put it in its part of the command vector)
         if self.streams.heard(stream, time.monotonic()):
             self.get_logger().info(f"watchdog: {stream.topic} commands are back at step {self.k}")
-        if tag is not None and stream is self.streams.voltages:
-            t_pub = self._pub_times[tag % RING]
-            if tag <= self.k and math.isfinite(t_pub):
-                self.rtt_us.add((now - t_pub) * 1e6)
+        if tag is not None and stream is self.streams.voltages and tag <= self.k:
+            self.round_trips.answered(tag, now, self._received_ns)
+
+    def _on_voltages(self, data: bytes, info: dict[str, Any]) -> None:
+        self._received_ns = info.get("received_timestamp") or 0
+        self._on_command(data)
 
     def _untagged_ok(self, tag: int | None, stream: CommandStream) -> bool:
         """Realtime: the sender rule (:mod:`piezoarm_ros.ros.senders`) of ``stream``'s topic for an
@@ -391,8 +392,9 @@ class Plant(PlantDiagnostics, PiezoNode):
                           f"{self.watchdog_trips}, on time (<= {ON_TIME_US:g} us) "
                           f"{100 * self.lateness_us.fraction_at_most(ON_TIME_US):.2f}%, period p50/p99/max "
                           f"{self.period_us.percentile(50):.0f}/{self.period_us.percentile(99):.0f}/"
-                          f"{self.period_us.max_us:.0f} us, round trip p50/p99 {self.rtt_us.percentile(50):.0f}/"
-                          f"{self.rtt_us.percentile(99):.0f} us" if self.params.mode == "realtime" else ""))
+                          f"{self.period_us.max_us:.0f} us, round trip p50/p99 {self.round_trips.taken_us.percentile(50):.0f}/"
+                          f"{self.round_trips.taken_us.percentile(99):.0f} us (at arrival p50 "
+                          f"{self.round_trips.arrival_us.percentile(50):.0f} us)" if self.params.mode == "realtime" else ""))
 
 
 def main(args: list[str] | None = None) -> int:

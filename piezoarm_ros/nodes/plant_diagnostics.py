@@ -10,15 +10,64 @@ from __future__ import annotations
 import math
 import time
 
+import numpy as np
+
 from diagnostic_msgs.msg import DiagnosticStatus
 
 from ..protocol import DIAGNOSTICS_TYPE
-from ..ros.diagnostics import diagnostic_array, diagnostic_status
+from ..ros.diagnostics import Histogram, diagnostic_array, diagnostic_status
 from ..ros.wire import zero_padded
 from .commands import REJECTED_KINDS
 
 ON_TIME_US = 500.0
 """A realtime tick within this of its time counts as on time (µs)."""
+
+
+class RoundTrips:
+    """Round trips plant -> controller -> plant of the voltage stream: from publishing ``X_k`` to
+    the command tagged ``k``, measured two ways.
+
+    - :attr:`taken_us`: until the plant's loop took the command (``perf_counter``); it includes
+      any time the command waited while the loop finished publishing its own tick;
+    - :attr:`arrival_us`: until the plant's DDS reader received it (the rmw's received timestamp,
+      system clock, against the system clock at publishing): the middleware's and the
+      controller's part alone, what a two-process ping-pong measures. Where the rmw gives no
+      received timestamp, none is counted.
+    """
+
+    RING = 4096
+    """Publish times kept for matching (steps)."""
+
+    def __init__(self) -> None:
+        self._perf = np.full(self.RING, math.nan)
+        self._wall_ns = np.zeros(self.RING, dtype=np.int64)
+        self.taken_us = Histogram()
+        self.arrival_us = Histogram()
+
+    def sent(self, k: int) -> None:
+        """``X_k`` is being published now."""
+        i = k % self.RING
+        self._perf[i] = time.perf_counter()
+        self._wall_ns[i] = time.time_ns()
+
+    def answered(self, tag: int, now: float, received_ns: int = 0) -> None:
+        """The command tagged ``tag`` was taken at ``now`` (``perf_counter``), received at
+        ``received_ns`` (system clock; 0: unknown)."""
+        i = tag % self.RING
+        t_pub = self._perf[i]
+        if not math.isfinite(t_pub):
+            return
+        self.taken_us.add((now - t_pub) * 1e6)
+        if received_ns > 0 and (sent_ns := int(self._wall_ns[i])) > 0:
+            self.arrival_us.add((received_ns - sent_ns) / 1e3)
+
+    def figures(self) -> dict[str, float]:
+        """The percentiles ``/diagnostics`` and the run report give (µs)."""
+        taken, arrival = self.taken_us, self.arrival_us
+        return {"round_trip_p50_us": taken.percentile(50), "round_trip_p99_us": taken.percentile(99),
+                "round_trip_max_us": taken.max_us, "round_trips": taken.count,
+                "round_trip_arrival_p50_us": arrival.percentile(50),
+                "round_trip_arrival_p99_us": arrival.percentile(99)}
 
 
 class PlantDiagnostics:
@@ -28,9 +77,7 @@ class PlantDiagnostics:
         """The run's wall-clock figures (not in a lockstep bag: they differ run to run)."""
         wall = self.wall_s if self.finished else time.perf_counter() - self._run_started
         return {"mode": self.params.mode, "steps": self.k, "sim_time_s": self.k * self.dt, "run_wall_s": wall,
-                "steps_per_s": self.k / wall if wall > 0 else math.nan,
-                "round_trip_p50_us": self.rtt_us.percentile(50), "round_trip_p99_us": self.rtt_us.percentile(99),
-                "round_trip_max_us": self.rtt_us.max_us, "round_trips": self.rtt_us.count}
+                "steps_per_s": self.k / wall if wall > 0 else math.nan, **self.round_trips.figures()}
 
     def diagnostics_values(self) -> dict[str, object]:
         """Everything ``/diagnostics`` reports, by key (times in µs)."""
@@ -63,9 +110,7 @@ class PlantDiagnostics:
         if self.running:
             wall = self.wall_s if self.finished else time.perf_counter() - self._run_started
             values.update({"run_wall_s": wall, "steps_per_s": self.k / wall if wall > 0 else math.nan})
-        values.update({"round_trip_p50_us": self.rtt_us.percentile(50), "round_trip_p99_us":
-                       self.rtt_us.percentile(99), "round_trip_max_us": self.rtt_us.max_us,
-                       "round_trips": self.rtt_us.count})
+        values.update(self.round_trips.figures())
         values.update({f"published {topic}": n for topic, n in sorted(self.published_counts().items())})
         return values
 
