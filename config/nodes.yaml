@@ -8,6 +8,7 @@
     duration_s: 0.0             # simulated s after which the plant exits 0 (0 = forever)
     command_timeout_s: 0.0      # 0 = the mode's default: 0.05 s realtime (watchdog), 5 s lockstep
     wait_for_recorder: false    # `piezoarm sim` sets true: no message is lost to the bag
+    # recorded_topics: [state]  # with wait_for_recorder: wait for the recorder on these only (`piezoarm sim` passes recorder.topics)
     startup_timeout_s: 0.0      # s to wait for the peers (0 = forever)
     settle_s: 0.3               # s the peers must have been matched before step 0
     clock_every: 1              # lockstep: /clock every N steps

@@ -51,3 +51,34 @@ def test_a_bag_never_created_is_not_advised_for_recovery(piezoarm_cli: Any, tmp_
     assert "no bag was written" in last and "recover" not in last
     assert not out.exists()
     assert "Traceback" not in res.stderr
+
+
+@pytest.mark.parametrize("name", ["trailing space ", "a #b", "a: b", "it's", "true"])
+def test_the_bag_is_written_at_exactly_the_out_given(tmp_path: Path, name: str) -> None:
+    """``--out`` reaches the recorder as written: a YAML-unquoted ``-p output:=...`` would strip
+    the trailing space (the bag went to a sibling directory), cut at `` #``, or parse a map."""
+    from piezoarm_ros.launch.sim import run_sim
+
+    out = tmp_path / name
+    result = run_sim(TESTBED, out, duration_s=0.1, log=None, timeout_s=120)
+    assert sorted(p.name for p in tmp_path.iterdir()) == [name]
+    with BagReader(out) as reader:
+        assert reader.topics["/piezoarm/state"].message_count == 101 == result.counts["/piezoarm/state"]
+
+
+@pytest.mark.parametrize("mode", ["lockstep", "realtime"])
+def test_a_recorder_with_its_own_topics_records_each_step_of_them_and_the_run_ends(tmp_path: Path,
+                                                                                  mode: str) -> None:
+    """The plant waits for the recorder on the topics it records (``recorded_topics``, passed by
+    ``piezoarm sim`` from ``recorder.topics``): before, it waited forever for subscribers the
+    recorder never creates. No summary without the voltages, said in one line."""
+    from piezoarm_ros.launch.sim import run_sim
+
+    topics = ["state", "tip_state", "/clock"]
+    result = run_sim(TESTBED, tmp_path / "some", duration_s=0.5, mode=mode, log=None, timeout_s=120,
+                     params={"recorder": {"topics": topics}})
+    assert result.exit_codes == {"composed": 0} or set(result.exit_codes.values()) == {0}
+    assert result.counts == {"/clock": 501, "/piezoarm/state": 501, "/piezoarm/tip_state": 501}
+    assert result.summary is None and result.table.startswith("no summary: the bag has no piezo_voltages")
+    with BagReader(tmp_path / "some") as reader:  # the file agrees
+        assert {t: i.message_count for t, i in reader.topics.items()} == result.counts

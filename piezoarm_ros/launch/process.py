@@ -73,12 +73,17 @@ def node_command(node: str, params: dict[str, Any], namespace: str = NAMESPACE,
 
 
 def _ros_value(value: Any) -> str:
+    """``value`` as rcl reads the value of ``-p name:=value``: a YAML scalar or flow sequence.
+    A string is single-quoted, so that it arrives as written: unquoted, YAML would strip a
+    trailing space, end it at `` #``, make a map of ``a: b`` or a bool of ``true``."""
     if isinstance(value, bool):
         return "true" if value else "false"
     if isinstance(value, float):
         return repr(value)
     if isinstance(value, (list, tuple)):
-        return "[" + ",".join(str(v) for v in value) + "]"
+        return "[" + ",".join(_ros_value(v) for v in value) + "]"
+    if isinstance(value, str):
+        return "'" + value.replace("'", "''") + "'"
     return str(value)
 
 

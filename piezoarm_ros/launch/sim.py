@@ -60,6 +60,7 @@ from ..core.model import build_model
 from ..core.runlimits import check_loop_dt, check_steps
 from ..core.simulate import Summary, summary_table
 from ..errors import ConfigError, NodeFailure
+from ..protocol import TIP_TOPIC, VOLTAGE_TOPIC
 from ..ros.stop import StopRequest, stop_signals
 from .dds import ros_env
 from .interrupts import deferred
@@ -82,7 +83,8 @@ class SimResult:
     domain_id: int
     exit_codes: dict[str, int]
     counts: dict[str, int]
-    summary: Summary
+    summary: Summary | None
+    """None when the recorder did not record the tip and the voltages (its ``topics``)."""
     baseline: Summary | None
     wall_s: float
     table: str = field(repr=False)
@@ -181,6 +183,9 @@ def run_sim(
         if node not in node_params:
             raise ConfigError(f"--param: unknown node {node!r} (allowed: {', '.join(NODES)})")
         node_params[node].update(extra)
+    topics = node_params["recorder"].get("topics")
+    if isinstance(topics, (list, tuple)) and topics:  # the plant waits for the recorder on these only
+        node_params["plant"].setdefault("recorded_topics", list(topics))
     params_file = nodes_params_file()
     t0 = time.monotonic()
     if compose is None:
@@ -263,6 +268,11 @@ def sim_result(out_dir: Path, cfg: Config, control: bool, baseline: str | os.Pat
     """The :class:`SimResult` of a finished run: the counts and the summary read back from the bag."""
     with BagReader(out_dir) as reader:
         counts = {t: i.message_count for t, i in reader.topics.items()}
+    missing = [t for t in (TIP_TOPIC, VOLTAGE_TOPIC) if not any(name.endswith("/" + t) for name in counts)]
+    if missing:  # the recorder recorded only some topics (its `topics` parameter): a bag, no summary
+        note = (f"no summary: the bag has no {' or '.join(missing)} (recorded: {', '.join(sorted(counts)) or 'nothing'}); "
+                f"`piezoarm report` needs {TIP_TOPIC} and {VOLTAGE_TOPIC}")
+        return SimResult(out_dir, domain_id, codes, counts, None, None, wall, note)
     summary = bag_summary(out_dir, "controlled" if control else "uncontrolled", cfg)
     base = bag_summary(baseline, f"baseline {Path(baseline).name}"[:22], cfg) if baseline is not None else None
     table = summary_table([base, summary] if base else [summary], baseline=base)

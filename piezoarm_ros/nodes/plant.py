@@ -50,11 +50,13 @@ from ..protocol import (
 from ..ros.markers import MarkerStream
 from ..ros.simtime import run_report
 from ..ros.diagnostics import FaultCounter, Histogram
+from ..ros.graph import resolve_topic
 from ..ros.libc import set_timer_slack
 from ..ros.params import load_model
 from ..ros.senders import UntaggedSenders
 from ..ros.qos import DIAGNOSTICS_QOS, stream_qos
 from ..ros.spin import PiezoNode, check_priorities, run_node
+from ..safe_yaml import excerpt
 from ..ros.wire import ArrayWire, ClockWire, JointStateWire, aligned, aligned_empty, decode_checked, stamp
 
 JOINT_FRAME = "world"
@@ -120,6 +122,8 @@ class Plant(PlantDiagnostics, PiezoNode):
         self._pub_markers = self.create_publisher(MarkerArray, MARKER_TOPIC, stream) if self._markers else None
         self._no_torques = np.zeros(2)
         self._diag_every = max(1, int(round(p.diagnostics_period_s / self.dt)))
+        self._recorded = tuple(resolve_topic(self, t, f"parameter recorded_topics: {excerpt(t)}")
+                               for t in p.recorded_topics)
         self._sub_cmd = self.create_direct_subscription(
             Float64MultiArray, VOLTAGE_TOPIC, self._on_voltages,
             stream_qos(p.mode, depth=p.qos_depth, subscriber_newest=p.mode == "realtime"), with_info=True)
@@ -188,16 +192,23 @@ class Plant(PlantDiagnostics, PiezoNode):
         loop = self._pub_meas if self._estimate_fb else self._pub_state  # what the controller reads
         if not self.params.wait_for_recorder:
             return ctrl and loop.get_subscription_count() >= 1
+        if self._recorded:  # the recorder's own subscribers (the controller reads the loop topic and commands)
+            peers = {loop.topic_name, *(s.topic for s in self.streams.streams)}
+            return ctrl and loop.get_subscription_count() >= 1 and all(
+                (self._clock_recorders() if t == self._pub_clock.topic_name else self.count_subscribers(t))
+                >= 1 + (t in peers) for t in self._recorded)
         streams = [self._pub_tip, self._pub_joint, self._pub_diag]
         streams += [pub for pub in (self._pub_state, self._pub_meas, self._pub_applied, self._pub_applied_torque,
                                     self._pub_markers) if pub not in (None, loop)]
-        # /clock: the recorder's reliable reader (a use_sim_time node's clock reader is best effort)
-        clock_readers = [i for i in self.get_subscriptions_info_by_topic(self._pub_clock.topic_name)
-                         if i.qos_profile.reliability == ReliabilityPolicy.RELIABLE]
-        return (ctrl and loop.get_subscription_count() >= 2 and bool(clock_readers)
+        return (ctrl and loop.get_subscription_count() >= 2 and self._clock_recorders() >= 1
                 and all(pub.get_subscription_count() >= 1 for pub in streams)
                 and all(self.count_subscribers(s.topic) >= 2 for s in self.streams.streams)
                 and (not self._estimate_fb or self.count_subscribers(self.resolve_topic_name(ESTIMATE_TOPIC)) >= 1))
+
+    def _clock_recorders(self) -> int:
+        """Reliable readers of /clock: the recorder's (a use_sim_time node's clock reader is best effort)."""
+        return sum(i.qos_profile.reliability == ReliabilityPolicy.RELIABLE
+                   for i in self.get_subscriptions_info_by_topic(self._pub_clock.topic_name))
 
     def _check_ready(self) -> None:
         now = time.monotonic()

@@ -24,6 +24,9 @@ class PlantParams:
                                      "lockstep: give up when a step's answer takes longer (s; 0 = the mode's "
                                      "default, 0.05 realtime, 5 lockstep)", 0.0, lo=0.0)
     wait_for_recorder: bool = param("before step 0 also wait until a recorder subscribes to every topic", False)
+    recorded_topics: tuple[str, ...] = param("with wait_for_recorder: only these topics (as the recorder's `topics`, "
+                                             "relative to the namespace) need the recorder; empty: every topic "
+                                             "the plant publishes (`piezoarm sim` passes the recorder's)", ())
     startup_timeout_s: float = param("give up (exit 1) when the peers have not appeared within this wall time "
                                      "(s; 0 = wait forever)", 0.0, lo=0.0)
     settle_s: float = param("wall time the peers must have been matched before step 0, so that every DDS "
