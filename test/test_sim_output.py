@@ -53,10 +53,11 @@ def test_a_bag_never_created_is_not_advised_for_recovery(piezoarm_cli: Any, tmp_
     assert "Traceback" not in res.stderr
 
 
-@pytest.mark.parametrize("name", ["trailing space ", "a #b", "a: b", "it's", "true"])
+@pytest.mark.parametrize("name", ["trailing space ", "a #b", "a: b", "it's", "true", "new\nline\t\\ \"é\""])
 def test_the_bag_is_written_at_exactly_the_out_given(tmp_path: Path, name: str) -> None:
     """``--out`` reaches the recorder as written: a YAML-unquoted ``-p output:=...`` would strip
-    the trailing space (the bag went to a sibling directory), cut at `` #``, or parse a map."""
+    the trailing space (the bag went to a sibling directory), cut at `` #``, or parse a map; a
+    single-quoted one would fold the newline into a space."""
     from piezoarm_ros.launch.sim import run_sim
 
     out = tmp_path / name

@@ -8,6 +8,7 @@ itself: :func:`~piezoarm_ros.ros.libc.follow_launcher`; nothing runs between for
 from __future__ import annotations
 
 import collections
+import json
 import os
 import signal
 import subprocess
@@ -74,8 +75,9 @@ def node_command(node: str, params: dict[str, Any], namespace: str = NAMESPACE,
 
 def _ros_value(value: Any) -> str:
     """``value`` as rcl reads the value of ``-p name:=value``: a YAML scalar or flow sequence.
-    A string is single-quoted, so that it arrives as written: unquoted, YAML would strip a
-    trailing space, end it at `` #``, make a map of ``a: b`` or a bool of ``true``."""
+    A string is double-quoted with JSON's escapes (valid YAML), so that it arrives as written:
+    unquoted, YAML would strip a trailing space, end it at `` #``, make a map of ``a: b`` or a
+    bool of ``true``; single-quoted, it would fold a newline into a space."""
     if isinstance(value, bool):
         return "true" if value else "false"
     if isinstance(value, float):
@@ -83,7 +85,7 @@ def _ros_value(value: Any) -> str:
     if isinstance(value, (list, tuple)):
         return "[" + ",".join(_ros_value(v) for v in value) + "]"
     if isinstance(value, str):
-        return "'" + value.replace("'", "''") + "'"
+        return json.dumps(value, ensure_ascii=False)
     return str(value)
 
 
