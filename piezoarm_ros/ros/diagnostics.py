@@ -9,6 +9,9 @@ from typing import Any
 import numpy as np
 from builtin_interfaces.msg import Time
 from diagnostic_msgs.msg import DiagnosticArray, DiagnosticStatus, KeyValue
+from rclpy.logging import LoggingSeverity
+
+from .inputs import _rclpy
 
 
 def diagnostic_status(name: str, level: bytes, message: str, values: dict[str, Any]) -> DiagnosticStatus:
@@ -36,6 +39,26 @@ def diagnostic_array(node: Any, sim_time_ns: int | None, *statuses: DiagnosticSt
     return msg
 
 
+def warn_fast(logger: Any, message: str) -> None:
+    """``logger.warning(message)`` without rclpy's caller lookup, for lines written from the
+    realtime loop (a fault seen while commands flood in).
+
+    ``RcutilsLogger.log`` finds its calling frame on every call (``inspect.getframeinfo``, which
+    reads the source line, and ``os.path.realpath``): 0.3-0.5 ms a line on this VM, about 20 ms
+    for a process's first, a third of a tick's slack and more. This hands the line to rcutils
+    directly, as ``log`` does at its end (same console line, same ``/rosout``, the logger's own
+    level), naming this function as the caller: 5-25 µs. Falls back to ``logger.warning`` where
+    that C entry point is not there."""
+    if _rclpy is None or not hasattr(logger, "is_enabled_for"):
+        logger.warning(message)
+        return
+    if logger.is_enabled_for(LoggingSeverity.WARN):
+        try:
+            _rclpy.rclpy_logging_rcutils_log(LoggingSeverity.WARN, logger.name, message, "warn_fast", __file__, 0)
+        except (AttributeError, TypeError):  # another rclpy: its own path
+            logger.warning(message)
+
+
 class FaultCounter:
     """Counts faults by kind and warns at most once per ``period_s`` (wall) per kind.
 
@@ -56,7 +79,7 @@ class FaultCounter:
         now = time.monotonic()
         if now - self._last_warn.get(kind, -math.inf) >= self._period:
             n = self._since[kind]
-            self._logger.warning(f"{kind}: {detail}" + (f" ({n} since the last warning)" if n > 1 else ""))
+            warn_fast(self._logger, f"{kind}: {detail}" + (f" ({n} since the last warning)" if n > 1 else ""))
             self._last_warn[kind] = now
             self._since[kind] = 0
 
