@@ -247,7 +247,8 @@ BATCH = 40
 EXAMPLES = 260  # 260 batches of 40-60: >= 10,400 messages
 
 
-def test_random_commands_are_rejected_or_clamped_counted_and_warned_about_rarely(ros_context: Any) -> None:
+def test_random_commands_are_rejected_or_clamped_counted_and_warned_about_rarely(
+        ros_context: Any, monkeypatch: pytest.MonkeyPatch) -> None:
     """At least 10,000 random commands at a running realtime plant, through DDS, one at a time
     (each handled before the next is sent: the realtime reader keeps only the newest). After
     each batch the state is finite and the plant has stepped on; at the end ``/diagnostics``
@@ -260,6 +261,12 @@ def test_random_commands_are_rejected_or_clamped_counted_and_warned_about_rarely
     warnings: list[tuple[float, str]] = []
     capture = lambda text, **kw: warnings.append((time.monotonic(), text))  # noqa: E731
     plant.get_logger().warning = capture  # type: ignore[method-assign]
+    # the fault counters' warnings go to rcutils without logger.warning (ros.diagnostics.warn_fast)
+    import piezoarm_ros.ros.diagnostics as diagnostics_module
+
+    real_warn = diagnostics_module.warn_fast
+    monkeypatch.setattr(diagnostics_module, "warn_fast", lambda logger, text: capture(text)
+                        if logger is plant.get_logger() else real_warn(logger, text))
     fake = Node("fake_controller", namespace=NS, context=ros_context)
     pub = fake.create_publisher(Float64MultiArray, "piezo_voltages", stream_qos("realtime"))
     fake.create_subscription(Float64MultiArray, "state", lambda msg: None,
