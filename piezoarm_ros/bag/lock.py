@@ -19,6 +19,7 @@ import stat
 from pathlib import Path
 
 from piezoarm_ros.errors import BagError
+from piezoarm_ros.nofollow import open_regular
 
 from .records import Closing
 
@@ -147,14 +148,10 @@ def live_writer(directory: Path) -> int | None:
     Returns ``0`` when the bag is locked but the lock file names no PID.
     Nothing is created; a symlink at the lock file's place counts as no lock.
     """
-    path = Path(directory) / LOCK_FILE
-    try:
-        fd = os.open(path, os.O_RDONLY | os.O_NOFOLLOW | os.O_NONBLOCK | os.O_CLOEXEC)
-    except OSError:
+    fd = open_regular(Path(directory) / LOCK_FILE)
+    if fd is None:
         return None
     try:
-        if not stat.S_ISREG(os.fstat(fd).st_mode):
-            return None
         try:
             fcntl.flock(fd, fcntl.LOCK_SH | fcntl.LOCK_NB)
         except BlockingIOError:

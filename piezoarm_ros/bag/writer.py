@@ -232,11 +232,7 @@ class BagWriter(Closing):
 
         Ends the current MCAP chunk; with ``fsync=True`` also syncs the file
         to the disk. Called by the background thread every ``flush_period_s``.
-
-        Raises
-        ------
-        BagError
-            If the file cannot be written.
+        A :class:`BagError` if the file cannot be written.
         """
         with self._lock:
             if self._closed:

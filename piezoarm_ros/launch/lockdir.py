@@ -17,6 +17,7 @@ import tempfile
 from pathlib import Path
 
 from ..errors import ConfigError
+from ..nofollow import open_regular
 
 SUBDIR = "piezoarm_ros"
 
@@ -93,13 +94,10 @@ def write_file(path: Path, text: str) -> None:
 
 def read_file(path: Path) -> str | None:
     """The text of the regular file ``path`` (not followed if a symlink), or None."""
-    try:
-        fd = os.open(path, os.O_RDONLY | os.O_NOFOLLOW | os.O_CLOEXEC | os.O_NONBLOCK)
-    except OSError:
+    fd = open_regular(path)
+    if fd is None:
         return None
     try:
-        if not stat.S_ISREG(os.fstat(fd).st_mode):
-            return None
         return os.read(fd, 1 << 20).decode()
     except (OSError, UnicodeDecodeError):
         return None

@@ -49,10 +49,8 @@ class CommandGate:
         self.limit = limit_v
         self.faults = faults
         self.what = what
-        self.received = 0
-        self.accepted = 0
-        self.clamped = 0
-        self.late = 0
+        self.received = self.accepted = self.clamped = self.late = 0
+        """Commands of this stream: received, accepted, clamped to the limit, accepted late (realtime: tagged with an older step)."""
         self.last_step: int | None = None
         """Step tag of the last accepted command (None before the first, or untagged)."""
         self.heard_at = 0.0

@@ -41,7 +41,7 @@ from ..ros.cpu_latency import CPU_LATENCY_HELP
 from ..ros.diagnostics import FaultCounter, diagnostic_array, diagnostic_status
 from ..ros.params import load_model, param
 from ..ros.qos import DIAGNOSTICS_QOS, stream_qos
-from ..ros.spin import PiezoNode, check_priorities, run_node
+from ..ros.spin import PiezoNode, run_node
 from ..ros.wire import ArrayWire, as_doubles, decode_checked, float_array, set_step, zero_padded
 from .feedback import make_feedback
 
@@ -74,7 +74,6 @@ class Controller(PiezoNode):
         """``kwargs``: rclpy Node's (``context``, ``namespace``, ``parameter_overrides``)."""
         super().__init__("controller", **kwargs)
         p = self.params
-        check_priorities(p)
         cfg, model = load_model(p.config)
         self.design = design = design_lqr(model)
         self.feedback = feedback = make_feedback(model, design)  # u = [e; tau_s, tau_e] from state or estimate

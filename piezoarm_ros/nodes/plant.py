@@ -55,7 +55,7 @@ from ..ros.libc import set_timer_slack
 from ..ros.params import load_model
 from ..ros.senders import UntaggedSenders
 from ..ros.qos import DIAGNOSTICS_QOS, stream_qos
-from ..ros.spin import PiezoNode, check_priorities, run_node
+from ..ros.spin import PiezoNode, run_node
 from ..safe_yaml import excerpt
 from ..ros.wire import ArrayWire, ClockWire, JointStateWire, aligned, aligned_empty, decode_checked, stamp
 
@@ -71,7 +71,6 @@ class Plant(PlantDiagnostics, PiezoNode):
         """``kwargs``: rclpy Node's (``context``, ``namespace``, ``parameter_overrides``)."""
         super().__init__("plant", **kwargs)
         p = self.params
-        check_priorities(p)
         cfg, model = load_model(p.config)
         self.model = model
         self.dt = cfg.simulation.dt_s

@@ -44,11 +44,11 @@ def warn_fast(logger: Any, message: str) -> None:
     realtime loop (a fault seen while commands flood in).
 
     ``RcutilsLogger.log`` finds its calling frame on every call (``inspect.getframeinfo``, which
-    reads the source line, and ``os.path.realpath``): 0.3-0.5 ms a line on this VM, about 20 ms
-    for a process's first, a third of a tick's slack and more. This hands the line to rcutils
-    directly, as ``log`` does at its end (same console line, same ``/rosout``, the logger's own
-    level), naming this function as the caller: 5-25 µs. Falls back to ``logger.warning`` where
-    that C entry point is not there."""
+    reads the source line, and ``os.path.realpath``), a large part of a 1 ms tick's slack (the
+    cost of both paths: ``bench/RESULTS_flood.md``). This hands the line to rcutils directly, as
+    ``log`` does at its end (same console line, same ``/rosout``, the logger's own level), naming
+    this function as the caller. Falls back to ``logger.warning`` where that C entry point is
+    not there."""
     if _rclpy is None or not hasattr(logger, "is_enabled_for"):
         logger.warning(message)
         return

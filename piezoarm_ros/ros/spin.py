@@ -65,6 +65,8 @@ class PiezoNode(Node):
     def __init__(self, node_name: str, *, namespace: str = DEFAULT_NAMESPACE, **kwargs: Any) -> None:
         super().__init__(node_name, namespace=namespace, **kwargs)
         self.params: Any = declare_params(self, self.Params) if self.Params is not None else None
+        if hasattr(self.params, "middleware_priority"):
+            check_priorities(self.params)
         self._published: dict[Any, int] = {}  # messages sent by publish_waiting, per publisher
         self.inputs = DirectInputs(self.context)
         """The node's per-step inputs (:mod:`piezoarm_ros.ros.inputs`)."""
