@@ -24,7 +24,8 @@ sys.path.insert(0, str(HERE.parent))
 
 from bench_ros import lockstep_rate, machine, pingpong_rate  # noqa: E402
 
-from piezoarm_ros.ros.inputs import INPUT_PATH_ENV, RCLPY_VERSION  # noqa: E402
+from piezoarm_ros.ros.inputs import INPUT_PATH_ENV  # noqa: E402
+from piezoarm_ros.ros.rclpy_private import RCLPY_VERSION  # noqa: E402
 
 PATHS = ("private", "public")
 

@@ -26,7 +26,7 @@ def imported_modules(path: Path) -> set[str]:
     return names
 
 
-def test_the_bag_imports_only_errors_from_the_project_and_no_ros_or_test_tools():
+def test_the_bag_imports_only_base_modules_from_the_project_and_no_ros_or_test_tools():
     import sys
 
     stdlib = sys.stdlib_module_names
@@ -34,7 +34,7 @@ def test_the_bag_imports_only_errors_from_the_project_and_no_ros_or_test_tools()
         for name in imported_modules(path):
             top = name.split(".")[0]
             if top == "piezoarm_ros":
-                assert name in ("piezoarm_ros.errors", "piezoarm_ros.safe_yaml") or name.startswith("piezoarm_ros.bag"), (
+                assert name in ("piezoarm_ros.errors", "piezoarm_ros.nofollow", "piezoarm_ros.safe_yaml") or name.startswith("piezoarm_ros.bag"), (
                     f"{path.name} imports {name}")
             else:
                 assert top in stdlib or top in ALLOWED_THIRD_PARTY or top == "__future__", (

@@ -38,7 +38,7 @@ from rclpy.executors import ExternalShutdownException
 from rclpy.signals import SignalHandlerOptions
 
 from ..errors import PiezoarmError
-from .inputs import RCLError, _rclpy
+from .rclpy_private import RCLError, HandleWait
 from .libc import follow_launcher
 from .spin import HOUSEKEEPING_S, PiezoNode, make_executor, ros_arguments_error
 from .stop import StopRequest, stop_signals
@@ -58,8 +58,7 @@ class ComposedLoop:
         self._batch_due = [-math.inf] * len(self.batched)
         self.housekeeping_s = min((n.housekeeping_s for n in self.nodes), default=HOUSEKEEPING_S)
         self._housekeeping_due = -math.inf
-        self._wait_set: Any = None
-        self._handles: list[Any] = []
+        self._waiter: HandleWait | None = None
         for node in self.nodes:
             node.inputs.bind(executor)
 
@@ -82,14 +81,9 @@ class ComposedLoop:
         if not handles:
             time.sleep(max(timeout_s, 0.0))
             return
-        if self._wait_set is None or handles != self._handles:
-            self._handles = handles
-            self._wait_set = _rclpy.WaitSet(len(handles), 0, 0, 0, 0, 0, self.nodes[0].context.handle)
-        ws = self._wait_set
-        ws.clear_entities()
-        for handle in handles:
-            ws.add_subscription(handle)
-        ws.wait(max(int(timeout_s * 1e9), 0))
+        if self._waiter is None:
+            self._waiter = HandleWait(self.nodes[0].context)
+        self._waiter.wait(handles, timeout_s)
 
     def spin_pass(self) -> None:
         """One pass: housekeeping when due, the due batches, what has arrived; else wait for the

@@ -11,7 +11,7 @@ from builtin_interfaces.msg import Time
 from diagnostic_msgs.msg import DiagnosticArray, DiagnosticStatus, KeyValue
 from rclpy.logging import LoggingSeverity
 
-from .inputs import _rclpy
+from .rclpy_private import log_direct
 
 
 def diagnostic_status(name: str, level: bytes, message: str, values: dict[str, Any]) -> DiagnosticStatus:
@@ -49,14 +49,12 @@ def warn_fast(logger: Any, message: str) -> None:
     ``log`` does at its end (same console line, same ``/rosout``, the logger's own level), naming
     this function as the caller. Falls back to ``logger.warning`` where that C entry point is
     not there."""
-    if _rclpy is None or not hasattr(logger, "is_enabled_for"):
+    if not hasattr(logger, "is_enabled_for"):
         logger.warning(message)
         return
-    if logger.is_enabled_for(LoggingSeverity.WARN):
-        try:
-            _rclpy.rclpy_logging_rcutils_log(LoggingSeverity.WARN, logger.name, message, "warn_fast", __file__, 0)
-        except (AttributeError, TypeError):  # another rclpy: its own path
-            logger.warning(message)
+    if logger.is_enabled_for(LoggingSeverity.WARN) and not log_direct(
+            LoggingSeverity.WARN, logger.name, message, "warn_fast", __file__):
+        logger.warning(message)
 
 
 class FaultCounter:

@@ -3,12 +3,13 @@
 Two implementations behind one interface (:class:`DirectSubscription`, :class:`DirectInputs`):
 
 - ``private`` (the default where checked): rcl subscriptions of the node made through rclpy's
-  private C extension (``rclpy.impl.implementation_singleton``: ``_rclpy.Subscription``,
-  ``_rclpy.WaitSet``) that are not in ``node.subscriptions``, so no executor sees them; the spin
-  loop blocks on them in its own rcl wait set and takes the CDR bytes itself, one wake-up for
-  whatever has arrived instead of one executor dispatch per message. That module is not
-  rclpy's public API and may change in any release: it is used only on the rclpy versions in
-  :data:`CHECKED_RCLPY` (``bench/bench_ros.py`` measures both paths).
+  private C extension (:mod:`piezoarm_ros.ros.rclpy_private`, its one user) that are not in
+  ``node.subscriptions``, so no executor sees them; the spin loop blocks on them in its own rcl
+  wait set and takes the CDR bytes itself, one wake-up for whatever has arrived instead of one
+  executor dispatch per message. That module is not rclpy's public API and may change in any
+  release: it is used only on the rclpy versions in
+  :data:`~piezoarm_ros.ros.rclpy_private.CHECKED_RCLPY` (``bench/bench_inputs.py`` measures
+  both paths).
 - ``public``: ordinary ``raw=True`` subscriptions of the node, delivered by the node's executor
   (``spin_once``); everything else is the same. Used on any other rclpy version, when the
   private module does not import, or when :data:`INPUT_PATH_ENV` is ``public``.
@@ -31,7 +32,6 @@ gets each message's CDR bytes (``callback(data, info)`` with ``with_info``: rmw'
 """
 from __future__ import annotations
 
-import importlib.metadata
 import os
 import time
 from collections.abc import Callable
@@ -42,28 +42,14 @@ from rclpy.node import Node
 from rclpy.qos import QoSProfile
 
 from ..errors import ConfigError
+from .rclpy_private import CHECKED_RCLPY, PRIVATE_AVAILABLE, RCLPY_VERSION, RCLError, HandleWait, subscription
 
 INPUT_PATH_ENV = "PIEZOARM_INPUT_PATH"
 """``private`` or ``public`` (default: ``private`` on a checked rclpy, else ``public``)."""
 INPUT_PATHS = ("private", "public")
-CHECKED_RCLPY = ("7.1.",)
-"""rclpy versions (prefixes) whose private ``_rclpy.Subscription``/``_rclpy.WaitSet`` the private
-path was written and tested against (the Jazzy wheels, 7.1.x)."""
-
-try:
-    from rclpy.impl.implementation_singleton import rclpy_implementation as _rclpy
-except ImportError:  # pragma: no cover -- another rclpy layout
-    _rclpy = None
-
 TAKE_PER_PASS = 64
 """Messages the spin loop takes per input per pass, at most (then it checks its deadline)."""
 SEQUENCE_KEY = "publication_sequence_number"
-
-RCLError: type[Exception] = _rclpy.RCLError if _rclpy is not None else RuntimeError
-"""What rcl calls raise (a publish refused by a full KEEP_ALL history, a bad command line)."""
-RCLPY_VERSION = importlib.metadata.version("rclpy")
-PRIVATE_AVAILABLE = (_rclpy is not None and hasattr(_rclpy, "Subscription") and hasattr(_rclpy, "WaitSet")
-                     and RCLPY_VERSION.startswith(CHECKED_RCLPY))
 
 
 def input_path() -> str:
@@ -103,11 +89,7 @@ class DirectSubscription:
             self.topic_name: str = self.handle.topic_name
             self._node = node
             return
-        from rclpy.type_support import check_is_valid_msg_type
-
-        check_is_valid_msg_type(msg_type)  # imports the type support
-        with node.handle:
-            self.handle = _rclpy.Subscription(node.handle, msg_type, topic, qos.get_c_qos_profile())
+        self.handle = subscription(node, msg_type, topic, qos)
         self.topic_name = self.handle.get_topic_name()
 
     def _count_gap(self, info: Any) -> None:
@@ -175,10 +157,9 @@ class DirectInputs:
     wait set (private path) or the node's executor (public path, :meth:`bind`)."""
 
     def __init__(self, context: Context, path: str | None = None) -> None:
-        self._context = context
         self.path = path or input_path()
         self._subs: list[DirectSubscription] = []
-        self._wait_set: Any = None
+        self._waiter = HandleWait(context)
         self._executor: Any = None
         self._carried = 0  # public path: delivered while waiting, reported by the next dispatch
 
@@ -198,7 +179,6 @@ class DirectInputs:
         sub = DirectSubscription(node, msg_type, topic, qos, callback, with_info=with_info,
                                  public=self.path == "public")
         self._subs.append(sub)
-        self._wait_set = None  # sized on the next wait
         return sub
 
     def _arrived(self) -> int:
@@ -239,16 +219,10 @@ class DirectInputs:
                 self._executor.spin_once(timeout_sec=max(timeout_s, 0.0))
                 self._carried += self._arrived() - before
             return
-        if self._wait_set is None:
-            self._wait_set = _rclpy.WaitSet(len(self._subs), 0, 0, 0, 0, 0, self._context.handle)
-        ws = self._wait_set
-        ws.clear_entities()
-        for sub in self._subs:
-            ws.add_subscription(sub.handle)
-        ws.wait(max(int(timeout_s * 1e9), 0))
+        self._waiter.wait([sub.handle for sub in self._subs], timeout_s)
 
     def destroy(self) -> None:
         for sub in self._subs:
             sub.destroy()
         self._subs.clear()
-        self._wait_set = None
+        self._waiter = HandleWait(self._waiter.context)

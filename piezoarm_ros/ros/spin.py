@@ -29,7 +29,8 @@ from rclpy.signals import SignalHandlerOptions
 from ..errors import ConfigError, PiezoarmError, one_line
 from ..protocol import DEFAULT_NAMESPACE
 from .cpu_latency import hold_cpu_latency, release_cpu_latency
-from .inputs import TAKE_PER_PASS, DirectInputs, DirectSubscription, RCLError, input_path
+from .inputs import TAKE_PER_PASS, DirectInputs, DirectSubscription, input_path
+from .rclpy_private import RCLError
 from .libc import follow_launcher, normal_scheduling, set_fifo_priority, set_other_threads_fifo
 from .params import declare_params
 from .stop import StopRequest, stop_signals
