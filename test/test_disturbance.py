@@ -73,3 +73,32 @@ def test_paper_deformation_is_beyond_linear_theory(model):
     line = linearity_warning(model.arm, x0)
     assert line is not None and "\n" not in line and f"{rot:.3g} rad > {LINEAR_ROTATION_LIMIT:g} rad" in line
     assert linearity_warning(model.arm, 0.1 * x0 * LINEAR_ROTATION_LIMIT / rot * 9) is None
+
+
+def test_simulate_warns_once_beyond_linear_theory_and_not_below(tmp_path):
+    """``piezoarm simulate`` says on one stderr line when the initial state is beyond linear theory:
+    the paper's zig-zag (0.298 rad, the closed form above), and the demo's 0.1 m berthing load,
+    which bends the upper arm's last element by 0.092 rad; the state is linear in the tip
+    displacement, so 0.05 m (0.046 rad) is below the 0.05 rad limit and says nothing."""
+    import subprocess
+    import sys
+
+    import yaml
+
+    def stderr(config: str) -> list[str]:
+        r = subprocess.run([sys.executable, "-m", "piezoarm_ros.cli", "simulate", "--config", config,
+                            "--duration", "0.01"], capture_output=True, text=True, timeout=300, cwd=ROOT)
+        assert r.returncode == 0, r.stderr
+        return [line for line in r.stderr.splitlines() if line.strip()]
+
+    lines = stderr(os.path.join(ROOT, "config", "testbed.yaml"))
+    assert len(lines) == 1 and "beyond linear theory" in lines[0] and "0.298 rad > 0.05 rad" in lines[0], lines
+    hybrid = os.path.join(ROOT, "config", "testbed_hybrid.yaml")
+    lines = stderr(hybrid)
+    assert len(lines) == 1 and "element 5 chord rotation 0.092 rad" in lines[0], lines
+    with open(hybrid) as fh:
+        cfg = yaml.safe_load(fh)
+    cfg["simulation"]["tip_displacement_m"] = [0.0, 0.05]
+    half = tmp_path / "half.yaml"
+    half.write_text(yaml.safe_dump(cfg))
+    assert stderr(str(half)) == []

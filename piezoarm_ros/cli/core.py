@@ -13,11 +13,13 @@ from __future__ import annotations
 import argparse
 import dataclasses
 import json
+import sys
 
 import numpy as np
 
 from ..core.arm import link_mass
 from ..core.config import load_config, schema_text
+from ..core.disturbance import linearity_warning
 from ..core.lqg import design_lqg, estimator_summary, simulate_lqg
 from ..core.lqr import closed_loop_matrix, damping_ratios, design_lqr
 from ..core.stability import check_sampled_loop
@@ -118,6 +120,8 @@ def truncation_text(model: Model, modes: int | None = None) -> str:
 
 def cmd_simulate(args: argparse.Namespace) -> int:
     model = build_model(load_config(args.config))
+    if (beyond := linearity_warning(model.arm, model.arm.initial_state())) is not None:
+        print(beyond, file=sys.stderr)
     unc = simulate_sampled(model, None, duration=args.duration)
     runs = [summarize(unc)]
     if args.continuous:

@@ -36,6 +36,7 @@ from ..analysis.plots import plot_suppression
 from ..analysis.report import _clean as json_safe
 from ..analysis.runs import load_run
 from ..core.config import load_config, write_variant
+from ..core.disturbance import linearity_warning
 from ..core.energy import energy_split, run_metrics
 from ..core.lqr import design_lqr
 from ..core.model import build_model
@@ -157,8 +158,10 @@ def paper_line(config: str, duration: float | None) -> str:
             "controlled": simulate_sampled(model, design, duration=duration)}
     metrics = {k: run_metrics(model, r) for k, r in runs.items()}
     rows = [(f"paper {k}", metrics_entry(m, metrics["uncontrolled"])) for k, m in metrics.items()]
+    beyond = linearity_warning(model.arm, model.arm.initial_state(), "the paper's initial state")
     return (f"== {config} (the paper's {cfg.simulation.initial_deformation} disturbance and its patches), core only, "
-            f"{runs['controlled'].t[-1]:g} s; input weights {design.input_weights}\n" + metrics_table(rows))
+            f"{runs['controlled'].t[-1]:g} s; input weights {design.input_weights}\n" + (f"{beyond}\n" if beyond else "")
+            + metrics_table(rows))
 
 
 def cmd_demo(args: argparse.Namespace) -> int:

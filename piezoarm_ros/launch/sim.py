@@ -54,6 +54,7 @@ from typing import IO, Any
 from ..analysis.runs import run_summary
 from ..bag import BagReader
 from ..core.config import Config, load_config
+from ..core.disturbance import linearity_warning
 from ..core.lqg import design_lqg
 from ..core.lqr import design_lqr
 from ..core.model import build_model
@@ -160,6 +161,8 @@ def run_sim(
         raise ConfigError(f"--mode: {mode!r} is not allowed (allowed: lockstep, realtime)")
     cfg = load_config(config)
     model = build_model(cfg)
+    if log is not None and (beyond := linearity_warning(model.arm, model.arm.initial_state())) is not None:
+        print(f"[launch] {beyond}", file=log, flush=True)
     if control and check_design:
         regulator = design_lqr(model)
         if cfg.controller.feedback == "estimate":

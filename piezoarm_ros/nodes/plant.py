@@ -35,6 +35,7 @@ from std_msgs.msg import Float64MultiArray
 from visualization_msgs.msg import MarkerArray
 
 from ..core.arm import JOINT_NAMES
+from ..core.disturbance import linearity_warning
 from ..core.modal_plant import ModalPlant
 from ..core.runlimits import check_steps
 from . import PLANT_RUNNING, announce_ready
@@ -93,6 +94,8 @@ class Plant(PlantDiagnostics, PiezoNode):
         self._c_tip, self._c_j = aligned(c_tip), aligned(c_j)
         n, m = model.n_states, model.n_patches
         self.x = aligned(model.arm.initial_state())
+        if (beyond := linearity_warning(model.arm, self.x)) is not None:
+            self.get_logger().warning(beyond)
         if self.modal is not None:
             self.modal.initial_from_physical(self.x)
             self.modal.state(out=self.x)
