@@ -55,3 +55,22 @@ def test_auto_with_patches_only(hybrid):
     assert set(d.input_weights) == {"patches"}
     peak = np.abs(simulate_sampled(m, d).U).max()
     assert 0.99 * 1000.0 <= peak < 1000.0
+
+
+def test_auto_holds_each_motor_to_its_own_limit(hybrid):
+    """Unequal motor ratings: the elbow at 200 N·m, the shoulder at 500. The motors' weight is
+    set by whichever motor is nearer its own limit, so neither is exceeded and the nearer one
+    peaks within 1 % below its limit (checking both against the shoulder's 500 N·m let the
+    elbow reach 2.5x its rating)."""
+    cfg, _, _ = hybrid
+    c = replace(cfg, **{"actuators.elbow.torque_limit_nm": 200.0, "simulation.duration_s": 20.0})
+    m = build_model(c)
+    d = design_lqr(m)
+    run = simulate_sampled(m, d)
+    shoulder, elbow = np.abs(run.torques).max(axis=0)
+    use = max(shoulder / 500.0, elbow / 200.0)
+    assert shoulder < 500.0 and elbow < 200.0, (shoulder, elbow)
+    assert 0.99 <= use < 1.0, (shoulder, elbow)
+    assert 0.99 * 1000.0 <= np.abs(run.U).max() < 1000.0
+    free = simulate_sampled(m, dataclasses.replace(d, limits=np.full_like(d.limits, np.inf)))
+    assert np.array_equal(free.commands, run.commands)

@@ -1,9 +1,10 @@
 """``controller.input_weight: auto``: the input weights that keep the loop linear.
 
 One scale of ``R`` per actuator kind (patches in 1/V², motors in 1/(N·m)²) is searched so that
-the peak command of each kind in the unclipped sampled closed loop of the configured run (its
-disturbance and duration, at ``controller.dt_s``) lies within :data:`~.lqr.AUTO_BAND` of the
-kind's limit: on the design case the voltage and torque clamps never act, so the loop is the
+the peak use of each kind in the unclipped sampled closed loop of the configured run (its
+disturbance and duration, at ``controller.dt_s``) lies within :data:`~.lqr.AUTO_BAND` of 1, the
+use of an input being its peak |command| over its own limit, a kind's the largest of its inputs'
+(the shoulder and elbow may have different torque limits): on the design case the voltage and torque clamps never act, so the loop is the
 linear one the Riccati equation (Eq. 7) optimised.
 """
 from __future__ import annotations
@@ -22,7 +23,8 @@ AUTO_STEPS = 40
 
 
 def _peaks(model: Model, design: LqrDesign, duration: float) -> dict:
-    """Peak |command| per actuator kind of the unclipped sampled loop of the configured disturbance."""
+    """Peak use per actuator kind (the largest peak |command| / limit of its inputs) of the
+    unclipped sampled loop of the configured disturbance."""
     from .simulate import simulate_sampled
 
     key = (id(model), duration, tuple(sorted(design.input_weights.items())))
@@ -39,16 +41,18 @@ _PEAK_CACHE: dict = {}  # one auto search's evaluations, cleared by auto_input_w
 def _peaks_uncached(model: Model, design: LqrDesign, duration: float, simulate_sampled) -> dict:
     free = dataclasses.replace(design, limits=np.full_like(design.limits, np.inf))
     run = simulate_sampled(model, free, duration=duration, dt=design.dt)
-    u = run.commands[:, design.input_columns]
-    kinds = np.array(enabled_inputs(model).kinds)
-    return {kind: float(np.max(np.abs(u[:, kinds == kind]))) for kind in dict.fromkeys(kinds)}
+    inputs = enabled_inputs(model)
+    use = np.abs(run.commands[:, design.input_columns]) / np.asarray(inputs.limits, dtype=float)
+    kinds = np.array(inputs.kinds)
+    return {kind: float(np.max(use[:, kinds == kind])) for kind in dict.fromkeys(kinds)}
 
 
 def auto_input_weights(model: Model, ctrl: ControllerConfig) -> LqrDesign:
-    """``R`` by bisection: one scale per actuator kind (patches, motors) so that the peak command of
-    each kind in the sampled closed loop of the configured run (disturbance and duration of
-    ``simulation``, unclipped, at ``controller.dt_s``) is within :data:`AUTO_BAND` of its limit:
-    the loop never saturates on the design case.
+    """``R`` by bisection: one scale per actuator kind (patches, motors) so that the peak use of
+    each kind (peak |command| over the input's own limit, the largest of the kind's inputs) in
+    the sampled closed loop of the configured run (disturbance and duration of ``simulation``,
+    unclipped, at ``controller.dt_s``) is within :data:`AUTO_BAND` of 1: the loop never
+    saturates on the design case.
 
     The peak falls as ``R`` grows (``K ~ R^-1/2`` for a cheap control); each kind is bisected in
     ``log R`` with the others held, the kinds in turn until all are in the band. The search
@@ -67,7 +71,7 @@ def _auto_input_weights(model: Model, ctrl: ControllerConfig) -> LqrDesign:
         raise DesignError("controller.input_weight auto: the configured run starts at rest (simulation."
                           "initial_deformation none), so no peak command to fit; set a disturbance or input_weight: fixed")
     inputs = enabled_inputs(model)
-    limit = {kind: float(inputs.limits[list(inputs.kinds).index(kind)]) for kind in dict.fromkeys(inputs.kinds)}
+    limit = {kind: 1.0 for kind in dict.fromkeys(inputs.kinds)}  # uses: peak |command| / own limit
     w = {k: v for k, v in fixed_input_weights(ctrl).items() if k in limit}
     full = model.config.simulation.duration_s
     horizon = min(full, 10.0)
@@ -89,14 +93,14 @@ def _auto_input_weights(model: Model, ctrl: ControllerConfig) -> LqrDesign:
             break
     peaks = _peaks(model, design, full)
     if not within(peaks):
-        got = ", ".join(f"{k} {peaks[k]:.4g} of {limit[k]:g}" for k in limit)
+        got = ", ".join(f"{k} {peaks[k]:.4g}" for k in limit)
         raise DesignError(f"controller.input_weight auto: no weights put every peak command within "
-                          f"{lo_f:g}-{hi_f:g} of its limit ({got}); use input_weight: fixed")
+                          f"{lo_f:g}-{hi_f:g} of its limit (peak over limit: {got}); use input_weight: fixed")
     return design
 
 
 def _bisect(model: Model, ctrl: ControllerConfig, w: dict, kind: str, limit: float, duration: float) -> float:
-    """The weight of ``kind`` (others held) whose peak command is within :data:`AUTO_BAND` of ``limit``.
+    """The weight of ``kind`` (others held) whose peak use is within :data:`AUTO_BAND` of ``limit`` (1).
 
     A bracketing search in ``x = log10 R`` on ``f(x) = log(peak / target)`` (``target`` the middle
     of the band): the bracket is found by steps extrapolated with the cheap-control slope
