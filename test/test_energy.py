@@ -82,3 +82,26 @@ def test_settling_time_and_metrics(cfg):
     assert mt.rms_last[1] == pytest.approx(np.sqrt(np.mean(run.tip_displacement[late, 1] ** 2)), rel=1e-12)
     assert mt.energy_ratio == pytest.approx(1.0, abs=1e-6) and mt.peak["tau_s"] == 0.0
     assert set(mt.peak) == set(m.ss_with_torques.input_names)
+
+
+def test_spillover_peak_is_the_largest_energy_beyond_the_designed_modes(cfg):
+    """``residual_peak_ratio``/``residual_peak_s``: the largest energy of the modes beyond the
+    designed ones over the record, over E(0), and when -- recomputed here from the generalized
+    eigenproblem ``K φ = ω² M φ`` solved by scipy (mass-normalised), not the model's modes."""
+    import scipy.linalg as sla
+
+    from piezoarm_ros.core.lqr import design_lqr
+
+    m = build_model(cfg)
+    run = simulate_sampled(m, design_lqr(m), duration=3.0)
+    mt = run_metrics(m, run)
+    n = m.arm.n_dof
+    w2, phi = sla.eigh(m.arm.system.K, m.arm.system.M)
+    eta, eta_dot = run.X[:, :n] @ (m.arm.system.M @ phi), run.X[:, n:] @ (m.arm.system.M @ phi)
+    modal = 0.5 * (np.maximum(w2, 0.0) * eta**2 + eta_dot**2)
+    rest = modal[:, cfg.controller.modes:].sum(axis=1)
+    e0 = modal[0].sum()
+    k = int(np.argmax(rest))
+    assert mt.residual_peak_ratio == pytest.approx(rest[k] / e0, rel=1e-6)
+    assert mt.residual_peak_s == pytest.approx(run.t[k] - run.t[0], abs=1e-12)
+    assert mt.residual_peak_ratio >= rest[-1] / e0

@@ -147,6 +147,13 @@ def test_plot_draws_the_bags_data(core_bags: dict[str, Path], tmp_path: Path,
     for j, (_, t, v) in enumerate(drawn["voltage"]):
         np.testing.assert_array_equal(v, volts[:, j])
         np.testing.assert_allclose(t, steps * dt, rtol=0, atol=1e-12)
+    # the energy panel: E and its part beyond the designed modes per run; the uncontrolled plant
+    # is undamped, so its drawn E is constant (conservation, to the exponential's rounding)
+    labels = [line[0] for line in drawn["energy"]]
+    assert len(labels) == 4 and sum(label.endswith("beyond the designed modes") for label in labels) == 2
+    (_, t, e), = [line for line in drawn["energy"] if line[0].startswith(f"{core_bags['uncontrolled'].name} (")
+                  and line[0].endswith(": E")]
+    assert t.size > 100 and np.max(np.abs(e / e[0] - 1.0)) < 1e-9
     window = plot_response(runs, str(tmp_path / "window.png"), window=(1.0, 2.0))
     assert all(1.0 - 1e-9 <= t.min() and t.max() <= 2.0 + 1e-9 for _, t, _ in window["x"])
 

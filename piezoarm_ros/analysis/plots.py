@@ -58,20 +58,25 @@ def plot_response(runs, path: str, window: tuple[float, float] | None = None,
                   title: str | None = None) -> dict[str, list[tuple[str, np.ndarray, np.ndarray]]]:
     """The paper's Figures 4 and 5 from recorded runs, in one figure of three panels: the
     end-effector's X and Y displacement from rest (m) against time (s), every run overlaid
-    (uncontrolled ones dashed), and the patch voltages (V) of the controlled runs.
+    (uncontrolled ones dashed), the patch voltages (V) of the controlled runs, the joint torques
+    (N·m) where a run has them, and the mechanical energy over time (J, log scale), with its part
+    beyond the designed modes, where the bags carry states.
 
     ``runs`` are :class:`~piezoarm_ros.tools.report.RecordedRun`; ``window`` draws only the
     samples with ``t0 <= t <= t1`` (s). Returns what was drawn, read back from the figure's lines:
-    ``{"x": [(label, t, dx)], "y": [...], "voltage": [...]}``.
+    ``{"x": [(label, t, dx)], "y": [...], "voltage": [...]}`` (and ``"torque"``, ``"energy"``).
     """
+    from .energy import energy_curve
+
     plt = _figure()
     with_torques = [r for r in runs if np.any(r.torques != 0.0)]
-    ratios = [3, 3, 2] + ([2] if with_torques else [])
-    fig, axes = plt.subplots(len(ratios), 1, figsize=(11, 10 + 2 * bool(with_torques)), sharex=True,
-                             gridspec_kw={"height_ratios": ratios})
-    ax_x, ax_y, ax_v = axes[:3]
     controlled = [r for r in runs if r.controlled]
     uncontrolled = [r for r in runs if not r.controlled]
+    energies = [(r, c) for r in uncontrolled + controlled if (c := energy_curve(r)) is not None]
+    ratios = [3, 3, 2] + ([2] if with_torques else []) + ([2] if energies else [])
+    fig, axes = plt.subplots(len(ratios), 1, figsize=(11, 8 + 2 * len(ratios) - 4), sharex=True,
+                             gridspec_kw={"height_ratios": ratios})
+    ax_x, ax_y, ax_v = axes[:3]
     greys = ("0.55", "0.35", "0.7", "0.2")
     # uncontrolled runs first (underneath, grey), the controlled ones over them in colour
     t0, t1 = window if window is not None else (-np.inf, np.inf)
@@ -104,6 +109,18 @@ def plot_response(runs, path: str, window: tuple[float, float] | None = None,
         ax_t.set_title("joint motor torques (shoulder tau_s, elbow tau_e)")
         ax_t.legend(loc="upper right", fontsize=8, framealpha=0.9)
         ax_t.set_xlabel("time [s]")
+    if energies:  # E(t), and the part beyond the designed modes (spillover), log scale
+        ax_e = axes[-1]
+        for k, (run, (t, total, rest)) in enumerate(energies):
+            sel = part(t)
+            color = f"C{k - len(uncontrolled)}" if run.controlled else greys[k % len(greys)]
+            ax_e.semilogy(t[sel], np.maximum(total[sel], 1e-300), lw=0.9, color=color, label=f"{run.legend}: E")
+            ax_e.semilogy(t[sel], np.maximum(rest[sel], 1e-300), lw=0.7, ls=":", color=color,
+                          label=f"{run.legend}: beyond the designed modes")
+        ax_e.set_ylabel("energy [J]")
+        ax_e.set_title("mechanical energy E = 1/2 q'Kq + 1/2 qdot'M qdot, and its part beyond the designed modes (dotted)")
+        ax_e.legend(loc="upper right", fontsize=8, framealpha=0.9)
+        ax_e.set_xlabel("time [s]")
     ax_x.set_ylabel("X displacement [m]")
     ax_y.set_ylabel("Y displacement [m]")
     ax_v.set_ylabel("patch voltage [V]")
@@ -113,7 +130,8 @@ def plot_response(runs, path: str, window: tuple[float, float] | None = None,
     ax_v.set_title("piezo patch voltages" + ("" if controlled else " (no controlled run: all zero)"))
     for ax in axes:
         ax.grid(True, alpha=0.3)
-        ax.axhline(0.0, color="0.6", lw=0.6)
+        if ax.get_yscale() == "linear":
+            ax.axhline(0.0, color="0.6", lw=0.6)
     if len(uncontrolled) == 1 and controlled:  # the numbers behind the overlay
         from ..core.simulate import summarize_arrays
 
@@ -139,7 +157,8 @@ def plot_response(runs, path: str, window: tuple[float, float] | None = None,
     drawn = {name: [(line.get_label(), np.asarray(line.get_xdata(orig=True), dtype=float),
                      np.asarray(line.get_ydata(orig=True), dtype=float))
                     for line in ax.get_lines() if not line.get_label().startswith("_")]
-             for name, ax in (("x", ax_x), ("y", ax_y), ("voltage", ax_v)) + ((("torque", axes[3]),) if with_torques else ())}
+             for name, ax in (("x", ax_x), ("y", ax_y), ("voltage", ax_v)) + ((("torque", axes[3]),) if with_torques else ())
+             + ((("energy", axes[-1]),) if energies else ())}
     save_figure(plt, fig, path)
     return drawn
 
@@ -176,7 +195,8 @@ def envelope(t: np.ndarray, u: np.ndarray, window_s: float = ENVELOPE_WINDOW_S) 
 
 def plot_suppression(curves: list[dict], path: str, title: str) -> None:
     """The demo's figure: for every run (``curves``: dicts with ``label``, ``t`` (s), ``d``
-    (tip displacement X, Y; m), ``energy`` (J), ``volts`` (V, N x patches), ``torques`` (N·m,
+    (tip displacement X, Y; m), ``energy`` (J; optional ``rest``: its part beyond the designed
+    modes), ``volts`` (V, N x patches), ``torques`` (N·m,
     N x 2), ``style`` (matplotlib line keywords)) the end-effector X and Y displacement (the
     paper's Figures 4 and 5), the mechanical energy on a log scale, and the commands as an RMS
     envelope per :data:`ENVELOPE_WINDOW_S` (solid; the peak per window thin): the volts over all
@@ -190,6 +210,9 @@ def plot_suppression(curves: list[dict], path: str, title: str) -> None:
         ax_x.plot(t, c["d"][:, 0], label=c["label"], **st)
         ax_y.plot(t, c["d"][:, 1], label=c["label"], **st)
         ax_e.semilogy(t, np.maximum(c["energy"], 1e-300), label=c["label"], **st)
+        if "rest" in c:
+            ax_e.semilogy(t, np.maximum(c["rest"], 1e-300), lw=0.7, ls=":", color=st.get("color"),
+                          label=f"{c['label']}: beyond the designed modes")
         if np.any(c["volts"]):
             tc, rms, peak = envelope(t, c["volts"])
             ax_v.plot(tc, rms, label=f"{c['label']}: RMS", **st)
@@ -201,7 +224,7 @@ def plot_suppression(curves: list[dict], path: str, title: str) -> None:
                 ax_t.plot(tc, peak, lw=0.6, alpha=0.6, color=st.get("color"), ls=":")
     ax_x.set_title("end-effector X displacement from rest (Figure 4)")
     ax_y.set_title("end-effector Y displacement from rest (Figure 5)")
-    ax_e.set_title("mechanical energy E = 1/2 q'Kq + 1/2 qdot'M qdot")
+    ax_e.set_title("mechanical energy E = 1/2 q'Kq + 1/2 qdot'M qdot (dotted: its part beyond the designed modes)")
     ax_v.set_title(f"patch voltages: RMS over all patches per {ENVELOPE_WINDOW_S:g} s (dotted: peak |V| per window)")
     ax_t.set_title(f"joint torques: RMS per {ENVELOPE_WINDOW_S:g} s (dotted: peak per window)")
     for ax, unit in ((ax_x, "X [m]"), (ax_y, "Y [m]"), (ax_e, "E [J]"), (ax_v, "voltage [V]"), (ax_t, "torque [N m]")):

@@ -137,7 +137,8 @@ def demo_one(config: str, out: Path, duration: float | None, via: str) -> tuple[
     curves = []
     for name, run in runs.items():
         split = energy_split(model, run.X)
-        curves.append({"label": name.replace("_", " "), "t": run.t, "d": run.tip_displacement, "energy": split.total,
+        curves.append({"label": name.replace("_", " "), "t": run.t, "d": run.tip_displacement,
+                       "energy": split.total, "rest": split.rest,
                        "volts": run.U, "torques": run.torques, "style": STYLES[name]})
     plot_suppression(curves, str(out / "response.png"),
                      f"{Path(config).name}: uncontrolled, patches only, hybrid ({'ROS' if via == 'ros' else 'core'})")

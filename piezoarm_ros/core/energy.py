@@ -81,7 +81,9 @@ class RunMetrics:
     :data:`LAST_WINDOW_S`; ``settling_s`` (:func:`settling_time`); ``peak`` / ``rms_command``:
     per command name (V for a patch, N·m for a motor); ``energy_ratio``: ``E`` at the end over
     ``E`` at the start; ``residual_ratio``: the energy of the modes beyond ``modes`` at the end
-    over the total at the start (spillover).
+    over the total at the start; ``residual_peak_ratio``, ``residual_peak_s``: its largest value
+    over the record and when (s) -- spillover, a controller pumping energy into the modes it
+    does not model, is often a transient that is gone by the end.
     """
 
     label: str
@@ -93,6 +95,8 @@ class RunMetrics:
     energy_ratio: float
     residual_ratio: float
     modes: int
+    residual_peak_ratio: float = math.nan
+    residual_peak_s: float = math.nan
 
     def ratios_to(self, baseline: "RunMetrics") -> dict:
         """Tip RMS ratios to a baseline (e.g. the uncontrolled run): X, Y, over the record and the last window."""
@@ -110,6 +114,8 @@ def run_metrics(model: Model, run, modes: int | None = None, window_s: float = L
     u = run.commands
     split = energy_split(model, run.X[[0, -1]], modes)
     e0 = float(split.total[0])
+    rest = modal_energies(model, run.X)[:, split.modes:].sum(axis=1)  # over the record
+    k = int(np.argmax(rest))
     return RunMetrics(
         label=run.label,
         rms=tuple(float(v) for v in np.sqrt(np.mean(d**2, axis=0))),
@@ -120,4 +126,6 @@ def run_metrics(model: Model, run, modes: int | None = None, window_s: float = L
         energy_ratio=float(split.total[-1]) / e0 if e0 > 0 else math.nan,
         residual_ratio=float(split.rest[-1]) / e0 if e0 > 0 else math.nan,
         modes=split.modes,
+        residual_peak_ratio=float(rest[k]) / e0 if e0 > 0 else math.nan,
+        residual_peak_s=float(run.t[k] - run.t[0]),
     )
