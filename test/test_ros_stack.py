@@ -245,6 +245,27 @@ def test_realtime_run_completes_and_records(tmp_path: Path) -> None:
     figures = json.loads((tmp_path / "rt" / "run.json").read_text())
     assert figures["round_trips"] > 0
     assert 0 < figures["round_trip_arrival_p50_us"] <= figures["round_trip_p50_us"]
+    # one clock in a realtime bag: every header stamp is wall-clock, within the run's span of its
+    # log time (read with rosbags), the plant's step stamps exactly dt apart; metadata says "wall"
+    from rosbags.rosbag2 import Reader
+    from rosbags.typesys import Stores, get_typestore
+
+    store = get_typestore(Stores.ROS2_JAZZY)
+    meta = yaml.safe_load((tmp_path / "rt" / "metadata.yaml").read_text())["rosbag2_bagfile_information"]
+    assert meta["custom_data"]["piezoarm.clock"] == "wall"
+    stamps: dict[str, list[int]] = {}
+    with Reader(tmp_path / "rt") as reader:
+        for conn, log_ns, raw in reader.messages():
+            if conn.msgtype.endswith(("JointState", "Clock", "DiagnosticArray", "MarkerArray")):
+                msg = store.deserialize_cdr(raw, conn.msgtype)
+                st = msg.clock if conn.msgtype.endswith("Clock") else (
+                    msg.markers[0].header.stamp if conn.msgtype.endswith("MarkerArray") else msg.header.stamp)
+                ns = st.sec * 1_000_000_000 + st.nanosec
+                assert abs(ns - log_ns) < 2_000_000_000, (conn.topic, ns, log_ns)
+                stamps.setdefault(conn.topic, []).append(ns)
+    assert {f"{NS}/joint_states", "/clock", "/diagnostics", f"{NS}/arm_markers"} <= set(stamps)
+    steps = np.diff(np.array(stamps[f"{NS}/joint_states"]))
+    assert np.all(steps == 1_000_000), np.unique(steps)
 
 
 @pytest.mark.parametrize("sig", [signal.SIGINT, signal.SIGTERM], ids=["SIGINT", "SIGTERM"])

@@ -19,6 +19,8 @@ so it does not itself run on ``use_sim_time``.
 
 **realtime**: ticks at ``t0 + (j + 1) dt`` (wall), each stepping with the newest commands held; a
 stream silent for ``command_timeout_s`` is dropped to zero by its watchdog until it speaks again.
+Every stamp is wall-clock, the system time of step ``k``'s instant (the run's start + ``k dt``),
+on the clock of the recorder's log times and of ``/diagnostics``.
 """
 from __future__ import annotations
 
@@ -161,6 +163,7 @@ class Plant(PlantDiagnostics, PiezoNode):
         self.round_trips = RoundTrips()
         self._received_ns = 0  # the rmw's received timestamp of the voltage command being handled
         self._t0 = 0.0
+        self._stamp0_ns = 0  # stamps are this + k dt: 0 in lockstep, the wall start in realtime
         self._last_tick = math.nan
         self._ticks = 0
         self.period_us = Histogram()
@@ -237,6 +240,7 @@ class Plant(PlantDiagnostics, PiezoNode):
             set_timer_slack(1e-6)
             self.enter_realtime(self.params.realtime_priority, self.params.middleware_priority, self.params.cpu_latency_us)
             self._t0 = time.perf_counter()
+            self._stamp0_ns = time.time_ns()
             self._next_due = self._t0 + self.dt
 
     def deadline(self) -> float | None:
@@ -268,7 +272,8 @@ class Plant(PlantDiagnostics, PiezoNode):
             if not self.publish_waiting(self._pub_meas, self._sensing.encode(k)):
                 return
         self._sent_at = time.perf_counter()
-        sec, nsec = stamp(k * self.dt_ns)
+        stamp_ns = self._stamp0_ns + k * self.dt_ns
+        sec, nsec = stamp(stamp_ns)
         np.matmul(self._c_tip, x, out=self._tip)
         np.matmul(self._c_j, x, out=self._jv)
         jv = self._jv + self._j_off
@@ -284,7 +289,7 @@ class Plant(PlantDiagnostics, PiezoNode):
             # the commands of the last step taken (u_{k-1}): voltages, and the motor torques when enabled
             torques = self._ubuf[self._m:] if self.streams.with_torques and k else self._no_torques
             ok = self.publish_waiting(self._pub_markers, self._markers.wire.encode(
-                x, self._ubuf[: self._m] if k else self._zero, torques, k * self.dt_ns))
+                x, self._ubuf[: self._m] if k else self._zero, torques, stamp_ns))
         if ok and self.params.mode == "lockstep" and k % self._diag_every == 0:
             self._publish_diagnostics()
 

@@ -1,7 +1,7 @@
 """``arm_markers``: the deformed arm as a ``visualization_msgs/MarkerArray`` for RViz / Foxglove.
 
-Frame ``world`` (REP-103: X, Y in the plane of the arm, Z out of it, m), stamped with simulated
-time. What is drawn (:mod:`piezoarm_ros.core.geometry`, the elements' own cubic Hermite shape
+Frame ``world`` (REP-103: X, Y in the plane of the arm, Z out of it, m), stamped as the plant
+stamps the step (simulated time in lockstep, wall-clock in realtime). What is drawn (:mod:`piezoarm_ros.core.geometry`, the elements' own cubic Hermite shape
 between the FE nodes), the displacement amplified by ``a`` (``a = 10``: 1 cm shows as 10 cm):
 
 - ``id 0, 1``: the centre lines of the upper arm and the forearm (LINE_STRIP, grey);
@@ -109,7 +109,7 @@ def marker_array(drawing: ArmDrawing, x: np.ndarray, voltages: np.ndarray, torqu
     """The arm of state ``x`` as a MarkerArray (see the module docstring).
 
     ``voltages``: one per patch (V); ``torques``: ``[tau_s, tau_e]`` (N·m; zeros when the plant
-    has no motor commands); ``stamp_ns``: simulated time.
+    has no motor commands); ``stamp_ns``: the plant's stamp of the step (simulated time in lockstep, wall in realtime).
     """
     pts = drawing.points(x, amplification)
     stamp = Time(sec=int(stamp_ns // 1_000_000_000), nanosec=int(stamp_ns % 1_000_000_000))
@@ -181,7 +181,7 @@ class MarkerWire:
         self._checked = False
 
     def encode(self, x: np.ndarray, voltages: np.ndarray, torques: np.ndarray, stamp_ns: int) -> bytes:
-        """The serialized MarkerArray of state ``x`` at simulated time ``stamp_ns``."""
+        """The serialized MarkerArray of state ``x`` stamped ``stamp_ns`` (the plant's stamp of the step)."""
         b = self._bytes
         pts = self.drawing.points(x, self.amplification).astype("<f8").ravel()
         b[self._pt_idx] = pts.view(np.uint8).reshape(-1, 8)[self._pt_src]
