@@ -15,7 +15,8 @@ from typing import Any
 
 from ..errors import ConfigError
 from ..safe_yaml import load_yaml_file
-from .schema import _build, _f, schema_depth, to_dict
+from .schema import build, schema_depth, to_dict
+from .schema import spec as _f
 from .schema import schema_text as _schema_text
 
 PAPER_ELEMENTS = range(1, 11)  # the paper's element numbers: 1-5 forearm, 6-10 up-arm
@@ -275,7 +276,7 @@ def config_from_dict(data: Any, source: str = "<memory>") -> Config:
     """Validate a mapping (as read from YAML) into a :class:`Config`; :class:`ConfigError` if bad."""
     try:
         _refuse_moved_keys(data)
-        cfg = _build(Config, data, "")
+        cfg = build(Config, data, "")
         _cross_check(cfg)
     except ConfigError as exc:
         raise ConfigError(f"{source}: {exc}") from None

@@ -1,8 +1,8 @@
 """The schema mechanism: frozen dataclasses whose fields carry their type, range and documentation.
 
-A field is declared with :func:`_f` (``field(metadata=...)``: doc, ``lo``/``hi`` bounds, an open
+A field is declared with :func:`spec` (``field(metadata=...)``: doc, ``lo``/``hi`` bounds, an open
 lower bound, ``choices``, and any extra keys a user of the schema needs, e.g. a node
-parameter's ``dynamic``). :func:`_build` validates a mapping against a dataclass (unknown keys
+parameter's ``dynamic``). :func:`build` validates a mapping against a dataclass (unknown keys
 rejected, every value type- and range-checked); :func:`check_value` validates one value. A bad
 value is one :class:`~piezoarm_ros.errors.ConfigError` line naming the key, the value and what
 is allowed. The model configuration (:mod:`piezoarm_ros.core.config`) and the ROS node
@@ -20,13 +20,17 @@ from ..errors import ConfigError
 from ..safe_yaml import excerpt
 
 
-def _f(doc: str, default: Any = dataclasses.MISSING, *, lo: float | None = None, hi: float | None = None,
-       lo_open: bool = False, choices: tuple[str, ...] | None = None, **extra: Any) -> Any:
+def spec(doc: str, default: Any = dataclasses.MISSING, *, lo: float | None = None, hi: float | None = None,
+         lo_open: bool = False, choices: tuple[str, ...] | None = None, **extra: Any) -> Any:
+    """A schema field: a dataclass field whose metadata carries its meaning (``doc``, with units),
+    its range (``lo``/``hi``, ``lo_open``) or ``choices``; the model configuration and the node
+    parameters are both declared with it."""
     meta = {"doc": doc, "lo": lo, "hi": hi, "lo_open": lo_open, "choices": choices, **extra}
     return field(default=default, metadata=meta)
 
 
-def _allowed(meta: dict[str, Any], tp: Any) -> str:
+def allowed_text(meta: dict[str, Any], tp: Any) -> str:
+    """What a field of type ``tp`` allows, in words (the end of every refusal line)."""
     if meta.get("choices"):
         return "one of " + ", ".join(meta["choices"])
     kind = {float: "a number", int: "an integer", bool: "true or false", str: "a string"}.get(tp, str(tp))
@@ -42,7 +46,7 @@ def _check_scalar(value: Any, tp: Any, meta: dict[str, Any], key: str) -> Any:
     raw = value
 
     def bad() -> ConfigError:
-        return ConfigError(f"{key}: {excerpt(raw)} is not allowed (allowed: {_allowed(meta, tp)})")
+        return ConfigError(f"{key}: {excerpt(raw)} is not allowed (allowed: {allowed_text(meta, tp)})")
 
     if tp is bool:
         if not isinstance(value, bool):
@@ -68,7 +72,7 @@ def _check_scalar(value: Any, tp: Any, meta: dict[str, Any], key: str) -> Any:
     return value
 
 
-def _build(cls: type, data: Any, prefix: str) -> Any:
+def build(cls: type, data: Any, prefix: str) -> Any:
     where = prefix or "the top level"
     if not isinstance(data, dict):
         raise ConfigError(f"{where}: expected a mapping of keys, got {type(data).__name__} {excerpt(data)}")
@@ -87,7 +91,7 @@ def _build(cls: type, data: Any, prefix: str) -> Any:
         tp = hints[name]
         value = data[name]
         if dataclasses.is_dataclass(tp):
-            kwargs[name] = _build(tp, value, key)
+            kwargs[name] = build(tp, value, key)
         elif typing.get_origin(tp) is tuple:
             item = typing.get_args(tp)[0]
             if not isinstance(value, list):
@@ -104,7 +108,7 @@ def _describe(tp: Any, meta: dict[str, Any]) -> str:
         return "a mapping"
     if typing.get_origin(tp) is tuple:
         return "a list"
-    return _allowed(meta, tp)
+    return allowed_text(meta, tp)
 
 
 

@@ -20,7 +20,7 @@ from rclpy.parameter import Parameter
 from ..core.config import Config, load_config
 from ..core.model import Model, build_model
 from ..core.runlimits import check_loop_dt
-from ..core.schema import _allowed, _f, check_value
+from ..core.schema import allowed_text, check_value, spec
 from ..errors import ConfigError
 
 T = TypeVar("T")
@@ -32,14 +32,14 @@ float) and checked by :func:`~piezoarm_ros.core.schema.check_value`."""
 
 def param(doc: str, default: Any, *, lo: float | None = None, hi: float | None = None,
           choices: tuple[str, ...] | None = None, dynamic: bool = False) -> Any:
-    """A node parameter: a schema field (:func:`~piezoarm_ros.core.schema._f`) with a default.
+    """A node parameter: a schema field (:func:`~piezoarm_ros.core.schema.spec`) with a default.
 
     ``dynamic`` parameters may be changed while the node runs (the node handles the change);
     all others are read-only once declared.
     """
     if isinstance(default, list):
         default = tuple(default)
-    return _f(doc, default, lo=lo, hi=hi, choices=choices, dynamic=dynamic)
+    return spec(doc, default, lo=lo, hi=hi, choices=choices, dynamic=dynamic)
 
 
 def check_param(name: str, value: Any, tp: Any, meta: dict[str, Any]) -> Any:
@@ -55,7 +55,7 @@ def declare_params(node: Node, cls: type[T]) -> T:
     for f in dataclasses.fields(cls):  # type: ignore[arg-type]
         tp, meta = hints[f.name], f.metadata
         descriptor = ParameterDescriptor(
-            description=meta["doc"], additional_constraints=_allowed(meta, tp),
+            description=meta["doc"], additional_constraints=allowed_text(meta, tp),
             read_only=not meta["dynamic"], dynamic_typing=tp in (int, float),
         )
         try:
