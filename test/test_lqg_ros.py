@@ -1,12 +1,13 @@
 """Output feedback (LQG, issue 11) on the ROS stack: ``measurements`` from the plant, the Kalman
 filter in the controller, ``state_estimate``, and the tools that read them.
 
-The runs use the printed testbed's LQG configuration with the patches alone (the plant of this
-branch steps the patch voltages; the hybrid case needs the joint torque stream) and fixed input
+Most runs use the printed testbed's LQG configuration with the patches alone and fixed input
 weights (a short design): a 38-mode regulator on a 38-mode Kalman filter from encoders, tracker
-and patch strain. The references are the core's own loop (:func:`simulate_lqg`), the bags read
-back with rosbags (an independent reader), and the modal filter computed here from the model's
-matrices.
+and patch strain. One run is the hybrid case as configured (patches and both joint motors; the
+plant steps the joint torque stream too), with fixed input weights. The references are the
+core's own loop (:func:`simulate_lqg`), the bags read back with rosbags (an independent reader),
+and the modal filter, the tip position and the closed loop's poles computed here from the
+model's matrices.
 """
 from __future__ import annotations
 
@@ -32,12 +33,13 @@ STEPS = 1000
 LQG_YAML = REPO / "config" / "testbed_hybrid_lqg.yaml"
 
 
-def lqg_config(path: Path, modal_order: int = 38) -> Path:
-    """The hybrid LQG configuration with the motors off, fixed input weights, ``modal_order``."""
+def lqg_config(path: Path, modal_order: int = 38, motors: bool = False) -> Path:
+    """The hybrid LQG configuration with fixed input weights, ``modal_order``, the motors off
+    unless ``motors``."""
     text = LQG_YAML.read_text()
-    for old, new in (("shoulder: {enabled: true", "shoulder: {enabled: false"),
-                     ("elbow: {enabled: true", "elbow: {enabled: false"),
-                     ("input_weight: auto", "input_weight: fixed"),
+    motors_off = () if motors else (("shoulder: {enabled: true", "shoulder: {enabled: false"),
+                                     ("elbow: {enabled: true", "elbow: {enabled: false"))
+    for old, new in (*motors_off, ("input_weight: auto", "input_weight: fixed"),
                      ("modal_order: 38 ", f"modal_order: {modal_order} ")):
         assert text.count(old) == 1, old
         text = text.replace(old, new)
@@ -107,6 +109,34 @@ def test_lockstep_lqg_run_equals_the_core_loop(runs: dict[str, SimResult], case:
     # the loop is closed on the estimate: the commands saturate at first (the estimator starts at 0)
     assert np.abs(core.run.U).max() == lqg.regulator.voltage_limit
     assert np.abs(core.Z[-1] - core.run.X[-1] @ lqg.design_model.filter.T).max() < np.abs(core.Z[-1]).max()
+
+
+@pytest.fixture(scope="module")
+def hybrid(tmp_path_factory: pytest.TempPathFactory) -> tuple[Path, Any, Any, SimResult]:
+    """The hybrid LQG case (patches and both motors, fixed weights): config, model, design, 1 s lockstep run."""
+    cfg = lqg_config(tmp_path_factory.mktemp("cfg") / "lqg_hybrid.yaml", motors=True)
+    model = build_model(load_config(cfg))
+    lqg = design_lqg(model, design_lqr(model))
+    run = run_sim(cfg, tmp_path_factory.mktemp("lqg") / "hybrid", duration_s=DURATION, log=None, timeout_s=200,
+                  check_design=False)
+    return cfg, model, lqg, run
+
+
+def test_lockstep_hybrid_lqg_run_equals_the_core_loop(hybrid: tuple[Path, Any, Any, SimResult]) -> None:
+    _, model, lqg, run = hybrid
+    assert lqg.regulator.input_names[-2:] == ("tau_s", "tau_e")
+    core = simulate_lqg(model, lqg, duration=DURATION)
+    got = read_bag(run.out)
+    assert run.exit_codes == {"plant": 0, "controller": 0, "recorder": 0}
+    for topic in ("state", "measurements", "state_estimate", "piezo_voltages", "joint_torques"):
+        assert run.counts[f"{NS}/{topic}"] == STEPS + 1, topic
+    assert_close(data(got[f"{NS}/state"]), core.run.X)
+    assert_close(data(got[f"{NS}/measurements"]), core.Y)
+    assert_close(data(got[f"{NS}/state_estimate"]), core.Z)
+    assert_close(data(got[f"{NS}/piezo_voltages"]), core.run.U)
+    assert_close(data(got[f"{NS}/joint_torques"]), core.run.torques)
+    # the motors take part: the torques reach their 500 N m limit (the estimator starts at 0)
+    assert np.abs(core.run.torques).max() == 500.0
 
 
 def test_two_lockstep_lqg_runs_give_identical_messages(runs: dict[str, SimResult]) -> None:
