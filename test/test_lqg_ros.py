@@ -197,6 +197,77 @@ def test_report_estimation_error_is_the_hand_computation(runs: dict[str, SimResu
     np.testing.assert_allclose([m["rms_error_etadot"] for m in modes], rms[nm:], rtol=1e-12)
 
 
+def step_tags(msgs: list[Any]) -> list[int]:
+    """The step tags ``step=%010d`` of ``dim[1].label``, parsed here."""
+    return [int(m.layout.dim[1].label.removeprefix("step=")) for m in msgs]
+
+
+def test_plot_draws_the_true_and_estimated_tip_of_the_hand_computation(
+        runs: dict[str, SimResult], config: Path, case: tuple[Any, Any], tmp_path: Path,
+        monkeypatch: pytest.MonkeyPatch, capsys: pytest.CaptureFixture) -> None:
+    """``piezoarm plot`` on an LQG bag writes ``F_estimate.png``; its lines are the tip from
+    ``tip_state`` minus the rest position of the geometry, and the tip of the estimate mapped
+    through the mode shapes (``q̂ = Φ_N η̂``, the tip's own DOFs); ``report`` gives their RMS gap."""
+    import json
+
+    import piezoarm_ros.analysis.plots as plots
+    from piezoarm_ros.cli import main
+
+    model, _ = case
+    drawn: dict[str, list[list[tuple[np.ndarray, np.ndarray]]]] = {}
+    save = plots.save_figure
+
+    def capture(plt: Any, fig: Any, path: str, *args: Any, **kwargs: Any) -> None:
+        drawn[Path(path).name] = [[(ln.get_xdata(), ln.get_ydata()) for ln in ax.get_lines()] for ax in fig.axes]
+        save(plt, fig, path, *args, **kwargs)
+
+    monkeypatch.setattr(plots, "save_figure", capture)
+    out = tmp_path / "F.png"
+    assert main(["plot", str(runs["a"].out), "--config", str(config), "-o", str(out)]) == 0
+    assert "F_estimate.png" in capsys.readouterr().out
+    png = (tmp_path / "F_estimate.png").read_bytes()
+    assert png[:8] == b"\x89PNG\r\n\x1a\n" and len(png) > 20_000
+    assert set(drawn) == {"F.png", "F_estimate.png"}
+
+    got = read_bag(runs["a"].out)
+    tip, est, state = got[f"{NS}/tip_state"], got[f"{NS}/state_estimate"], got[f"{NS}/state"]
+    assert step_tags(tip) == step_tags(est) == list(range(STEPS + 1))
+    arm = model.config.arm
+    rest = [arm.upper_arm.length_m * np.cos(np.deg2rad(arm.upper_arm.angle_deg))
+            + arm.forearm.length_m * np.cos(np.deg2rad(arm.forearm.angle_deg)),
+            arm.upper_arm.length_m * np.sin(np.deg2rad(arm.upper_arm.angle_deg))
+            + arm.forearm.length_m * np.sin(np.deg2rad(arm.forearm.angle_deg))]
+    tip_true = data(tip)[:, :2] - rest
+    z_hat = data(est)
+    nm = z_hat.shape[1] // 2
+    sysm = model.arm.system
+    phi = model.modes.shapes[:, :nm]
+    # the mode shapes are the mass-normalized eigenvectors of (K, M)
+    np.testing.assert_allclose(phi.T @ sysm.M @ phi, np.eye(nm), atol=1e-9)
+    np.testing.assert_allclose(sysm.K @ phi, sysm.M @ phi * model.modes.omega[:nm] ** 2,
+                               atol=1e-9 * np.abs(sysm.K @ phi).max())
+    dofs = [model.arm.active_position("11", "u"), model.arm.active_position("11", "v")]
+    assert None not in dofs
+    # the tip's DOFs of q are the tip_state's displacement (to the geometry's rounding)
+    assert np.abs(data(state)[:, dofs] - tip_true).max() < 1e-12
+    tip_hat = z_hat[:, :nm] @ phi[dofs].T
+    t = np.arange(STEPS + 1) * model.config.simulation.dt_s
+
+    (x_true, x_hat), (y_true, y_hat) = drawn["F_estimate.png"]
+    for (tx, ty), expected in ((x_true, tip_true[:, 0]), (x_hat, tip_hat[:, 0]),
+                               (y_true, tip_true[:, 1]), (y_hat, tip_hat[:, 1])):
+        np.testing.assert_allclose(tx, t, rtol=1e-12)
+        np.testing.assert_allclose(ty, expected, rtol=0, atol=1e-9 * np.abs(expected).max())
+    # the estimate is a real one: close to the truth at the end, far from it at the start (ẑ_0 ~ 0)
+    assert np.abs(tip_hat[-100:] - tip_true[-100:]).max() < 0.05 * np.abs(tip_true).max()
+    assert np.abs(tip_hat[0] - tip_true[0]).max() > 0.5 * np.abs(tip_true[0]).max()
+
+    assert main(["report", str(runs["a"].out), "--config", str(config), "--json"]) == 0
+    report = json.loads(capsys.readouterr().out)["estimation"][0]
+    rms = np.sqrt(np.mean((tip_true - tip_hat) ** 2, axis=0))
+    np.testing.assert_allclose([report["tip_rms_error_x_m"], report["tip_rms_error_y_m"]], rms, rtol=1e-9)
+
+
 def test_controller_refuses_a_spillover_unstable_lqg_design(start_node: Any, tmp_path: Path) -> None:
     cfg = lqg_config(tmp_path / "lqg12.yaml", modal_order=12)
     proc = start_node("controller", config=str(cfg))
