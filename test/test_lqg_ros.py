@@ -280,6 +280,94 @@ def test_controller_refuses_a_spillover_unstable_lqg_design(start_node: Any, tmp
     assert "unstable" in fatal[0] and " Hz" in fatal[0] and "12-mode design" in fatal[0]
 
 
+def independent_loop(model: Any, regulator: Any, gain_m: np.ndarray | None = None) -> np.ndarray:
+    """The sampled closed loop of the full plant with the LQG controller, built here over
+    ``[X_k, ẑ_{k|k-1}, u_{k-1}]``: the plant discretized with scipy's ``expm`` (zero-order hold,
+    not the model's own), the design model's filter gain ``M`` (the code's Kalman design unless
+    ``gain_m``) and the step order of the controller (correct with ``y_k``, answer, predict)."""
+    import scipy.linalg
+
+    from piezoarm_ros.core.estimator import design_measurement, design_model, kalman_gain, process_noise_input
+    from piezoarm_ros.core.lqg import configured_sensors
+
+    ctrl = model.config.controller
+    cols = [int(c) for c in regulator.input_columns]
+    sens = configured_sensors(model)
+    dm = design_model(model, ctrl.modal_order, tuple(cols), regulator.dt)
+    c_z, d_z = design_measurement(model, dm, sens)
+    if gain_m is None:
+        gamma_w, w = process_noise_input(model, dm, ctrl.process_noise_tip_force_n, ctrl.process_noise_joint_torque_nm)
+        gain_m = kalman_gain(dm.Phi, gamma_w, c_z, w, sens.covariance).M
+    a, b = model.ss_with_torques.A, model.ss_with_torques.B[:, cols]
+    nx, nu, nz = a.shape[0], b.shape[1], dm.Phi.shape[0]
+    e = scipy.linalg.expm(np.block([[a, b], [np.zeros((nu, nx + nu))]]) * regulator.dt)
+    phi, gamma = e[:nx, :nx], e[:nx, nx:]
+    k_z = regulator.K @ dm.Psi
+    # ẑ_{k|k} = ẑ_{k|k-1} + M (C X_k + D u_{k-1} - C_z ẑ_{k|k-1} - D_z u_{k-1}) = post @ ξ_k
+    post = np.hstack([gain_m @ sens.C, np.eye(nz) - gain_m @ c_z, gain_m @ (sens.D[:, cols] - d_z)])
+    u = -k_z @ post
+    loop = np.zeros((nx + nz + nu, nx + nz + nu))
+    loop[:nx, :nx] = phi
+    loop[:nx] += gamma @ u
+    loop[nx:nx + nz] = dm.Phi @ post + dm.Gamma @ u
+    loop[nx + nz:] = u
+    return loop
+
+
+def unstable_modes(model: Any, loop: np.ndarray) -> tuple[float, list[str]]:
+    """The spectral radius of ``loop`` (numpy's eig) and, for every eigenvalue outside
+    ``|z| = 1 + 1e-9``, the natural frequency (Hz, ``%.4g``) of the plant mode that dominates its
+    eigenvector (the modal filter ``Φᵀ M q`` of its position part), sorted, each once."""
+    z, vecs = np.linalg.eig(loop)
+    n = model.arm.n_dof
+    modal = model.modes.shapes.T @ model.arm.system.M
+    bad = np.abs(z) > 1 + 1e-9
+    hz = {float(model.modes.frequencies_hz[np.argmax(np.abs(modal @ v[:n]))]) for v in vecs[:, bad].T}
+    return float(np.abs(z).max()), [f"{f:.4g}" for f in sorted(hz)]
+
+
+def refusal_line(err: str, command: str) -> tuple[str, list[str]]:
+    """The one stderr line of a refused LQG design: its radius excess and the named frequencies."""
+    import re
+
+    lines = err.strip().splitlines()
+    assert len(lines) == 1 and "Traceback" not in err, err
+    assert lines[0].startswith(f"piezoarm {command}: error: LQG design refused: "), lines[0]
+    found = re.search(r"spectral radius 1 \+ (\S+), poles at (.*) Hz;", lines[0])
+    assert found, lines[0]
+    return found.group(1), found.group(2).split(", ")
+
+
+def test_modes_refuses_an_unstable_full_plant_lqg_loop_naming_its_poles(tmp_path: Path, piezoarm_cli: Any) -> None:
+    """28 designed modes: the loop of the full plant has poles outside the unit circle at 5 modes."""
+    cfg = lqg_config(tmp_path / "lqg28.yaml", modal_order=28)
+    model = build_model(load_config(cfg))
+    radius, expected = unstable_modes(model, independent_loop(model, design_lqr(model)))
+    assert 1 < radius < 1.01 and 1 <= len(expected) <= 8
+    proc = piezoarm_cli("modes", "--config", str(cfg))
+    assert proc.returncode == 3, proc.stderr
+    assert "natural frequencies" in proc.stdout  # the model's part is printed before the LQG design
+    excess, named = refusal_line(proc.stderr, "modes")
+    assert "28-mode design" in proc.stderr
+    assert named == expected
+    assert excess == f"{radius - 1:.2g}"
+
+
+def test_sim_pre_check_refuses_an_unstable_lqg_loop_before_anything_starts(tmp_path: Path, piezoarm_cli: Any) -> None:
+    """12 designed modes: more than 8 unstable modes, the line names the first 8 and ``...``."""
+    cfg = lqg_config(tmp_path / "lqg12.yaml", modal_order=12)
+    model = build_model(load_config(cfg))
+    radius, expected = unstable_modes(model, independent_loop(model, design_lqr(model)))
+    assert len(expected) > 8
+    out = tmp_path / "bag"
+    proc = piezoarm_cli("sim", "--config", str(cfg), "--out", str(out), "--duration", "0.1")
+    assert proc.returncode == 3, proc.stderr
+    excess, named = refusal_line(proc.stderr, "sim")
+    assert named[:-1] == expected[:7] and named[-1] == f"{expected[7]} ..."
+    assert excess == f"{radius - 1:.2g}"
+    assert proc.stdout == "" and not out.exists()
+
+
 def test_simulate_runs_the_lqg_loop_and_refuses_the_unstable_one(config: Path, tmp_path: Path,
                                                                 capsys: pytest.CaptureFixture) -> None:
     from piezoarm_ros.cli import main
