@@ -11,6 +11,7 @@ model's matrices.
 """
 from __future__ import annotations
 
+import io
 from pathlib import Path
 from typing import Any
 
@@ -59,13 +60,20 @@ def case(config: Path) -> tuple[Any, Any]:
 
 
 @pytest.fixture(scope="module")
-def runs(config: Path, tmp_path_factory: pytest.TempPathFactory) -> dict[str, SimResult]:
+def run_logs() -> dict[str, io.StringIO]:
+    """The nodes' output of each run of :func:`runs`."""
+    return {"a": io.StringIO(), "b": io.StringIO()}
+
+
+@pytest.fixture(scope="module")
+def runs(config: Path, tmp_path_factory: pytest.TempPathFactory, run_logs: dict[str, io.StringIO]) -> dict[str, SimResult]:
     """Two lockstep LQG runs of 1 s at the same time, each on its own domain."""
     from concurrent.futures import ThreadPoolExecutor
 
     base = tmp_path_factory.mktemp("lqg")
     with ThreadPoolExecutor(2) as pool:
-        futures = {name: pool.submit(run_sim, config, base / name, duration_s=DURATION, log=None, timeout_s=200)
+        futures = {name: pool.submit(run_sim, config, base / name, duration_s=DURATION, log=run_logs[name],
+                                     timeout_s=200)
                    for name in ("a", "b")}
         return {name: f.result() for name, f in futures.items()}
 
@@ -137,6 +145,35 @@ def test_lockstep_hybrid_lqg_run_equals_the_core_loop(hybrid: tuple[Path, Any, A
     assert_close(data(got[f"{NS}/joint_torques"]), core.run.torques)
     # the motors take part: the torques reach their 500 N m limit (the estimator starts at 0)
     assert np.abs(core.run.torques).max() == 500.0
+
+
+def test_controller_logs_the_design_time_and_the_estimators_slowest_poles(
+        runs: dict[str, SimResult], run_logs: dict[str, io.StringIO], case: tuple[Any, Any]) -> None:
+    """One start-up line: the LQG design time, the two slowest estimator poles (|z|, Hz, zeta of
+    ``ln z / dt``) and the full loop's spectral radius, against numpy's eig computed here."""
+    import re
+
+    model, lqg = case
+    lines = [ln for ln in run_logs["a"].getvalue().splitlines() if "Kalman filter" in ln]
+    assert len(lines) == 1, run_logs["a"].getvalue()[-3000:]
+    line = lines[0]
+    assert "controller" in line and "LQR designed in" in line
+    assert "Kalman filter on 38 modes from encoders, tracker, strain (10 measurements)" in line
+    ms = float(re.search(r"designed in (\d+) ms; estimator", line).group(1))
+    assert 0 < ms < 1e3 * runs["a"].wall_s
+    dm = lqg.design_model
+    z = np.linalg.eigvals(dm.Phi @ (np.eye(dm.Phi.shape[0]) - lqg.gain.M @ lqg.C))  # Φ_z - L C_z, L = Φ_z M
+    z = z[z.imag >= 0]
+    slow = z[np.argsort(-np.abs(z))[:2]]
+    s = np.log(slow) / dm.dt
+    logged = re.findall(r"\|z\| ([\d.]+) \(([\d.e+-]+) Hz, zeta ([\d.e+-]+)\)", line)
+    assert len(logged) == 2, line
+    for (mag, hz, zeta), zk, sk in zip(logged, slow, s):
+        assert abs(float(mag) - abs(zk)) <= 1e-7
+        np.testing.assert_allclose(float(hz), abs(sk) / (2 * np.pi), rtol=1e-3)
+        np.testing.assert_allclose(float(zeta), -sk.real / abs(sk), rtol=1e-2)
+    radius = float(re.search(r"spectral radius ([\d.]+)", line).group(1))
+    assert abs(radius - np.abs(np.linalg.eigvals(independent_loop(model, lqg.regulator, lqg.gain.M))).max()) <= 1e-9
 
 
 def test_two_lockstep_lqg_runs_give_identical_messages(runs: dict[str, SimResult]) -> None:
