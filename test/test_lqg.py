@@ -1,5 +1,5 @@
-"""LQG on the full plant (issue 11): the refusal of a spillover-unstable design, and the loop
-the core runs (the ROS stack's reference)."""
+"""LQG on the full plant (issue 11): the refusals of a spillover-unstable design and of a sensor
+set blind to a designed mode, and the loop the core runs (the ROS stack's reference)."""
 from __future__ import annotations
 
 import numpy as np
@@ -81,3 +81,42 @@ def test_estimate_feedback_needs_a_discrete_modal_regulator_and_noisy_sensors():
         replace(cfg, **{"controller.feedback": "estimate", "controller.order": "full"})
     with pytest.raises(ConfigError, match="sensors.tracker.noise_std: 0 with feedback estimate"):
         replace(cfg, **{"controller.feedback": "estimate", "sensors.tracker.noise_std": 0.0})
+
+
+def test_a_sensor_set_blind_to_a_designed_mode_is_refused_naming_it(lqg_case, monkeypatch):
+    """No configured sensor set of the testbed misses a mode outright, so the sensor model is
+    made blind to mode 3 here: every row of ``C`` (positions and rates) loses its component along
+    that mode, ``C (I - φ_3 φ_3ᵀ M)``, which leaves the other modes as seen (M-orthogonal shapes)."""
+    import dataclasses
+
+    import scipy.linalg
+
+    import piezoarm_ros.core.lqg as lqg_module
+
+    model, reg, _ = lqg_case
+    blind = 3
+    n = model.arm.n_dof
+    m = model.arm.system.M
+    phi = model.modes.shapes[:, blind - 1]
+    proj = np.eye(n) - np.outer(phi, phi) @ m
+    real = lqg_module.build_sensor_model
+
+    def blind_sensors(*args, **kwargs):
+        s = real(*args, **kwargs)
+        c = s.C.copy()
+        c[:, :n] = c[:, :n] @ proj
+        c[:, n:] = c[:, n:] @ proj
+        return dataclasses.replace(s, C=c)
+
+    monkeypatch.setattr(lqg_module, "build_sensor_model", blind_sensors)
+    sens = lqg_module.configured_sensors(model)
+    assert np.abs(sens.C[:, :n] @ phi).max() < 1e-12 * np.abs(sens.C).max()
+    assert np.abs(sens.C[:, :n] @ model.modes.shapes[:, blind]).max() > 0  # mode 4 still seen
+    with pytest.raises(DesignError) as err:
+        design_lqg(model, reg)
+    msg = str(err.value)
+    # the mode's frequency from the generalized eigenproblem K φ = ω² M φ, solved here
+    omega2 = scipy.linalg.eigh(model.arm.system.K, m, eigvals_only=True)
+    hz = np.sqrt(omega2[blind - 1]) / (2 * np.pi)
+    assert "\n" not in msg
+    assert msg.startswith(f"sensors cannot observe designed mode {blind} ({hz:.4g} Hz): "), msg
