@@ -1,6 +1,6 @@
 """`piezoarm demo` (the README's main command) on a short run: the three ROS runs of the hybrid
-configuration (uncontrolled, patches only, hybrid), bags, the derived configuration files,
-figure, report, the core cross-check."""
+configuration (uncontrolled, patches only, hybrid) and the LQG hybrid run, bags, the derived
+configuration files, figures, reports, the core cross-checks."""
 import json
 import re
 import subprocess
@@ -35,6 +35,18 @@ def test_demo_records_the_three_runs_and_reports(tmp_path):
     assert "E(T)/E(0)" in r.stdout and "peak tau_s" in r.stdout
     err = float(re.search(r"core's own sampled closed loop: ([0-9.e+-]+) relative", r.stdout).group(1))
     assert err < 1e-9
+    # the output-feedback (LQG) hybrid run beside them: its bag carries what the lab measures and
+    # the controller's estimate, read back here; it equals the core's LQG loop
+    lqg = out / "testbed_hybrid_lqg"
+    with BagReader(lqg / "lqg") as reader:
+        for topic in ("state", "measurements", "state_estimate", "piezo_voltages", "joint_torques"):
+            assert reader.topics[f"/piezoarm/{topic}"].message_count == 501, topic
+    lqg_report = json.loads((lqg / "report.json").read_text())
+    assert set(lqg_report["core_check"]) == {"state", "measurements", "state_estimate"}
+    assert max(lqg_report["core_check"].values()) < 1e-9, lqg_report["core_check"]
+    (estimation,) = lqg_report["estimation"]
+    assert estimation and (lqg / "estimate.png").stat().st_size > 20_000
+    assert "recorded vs the core's own LQG loop" in r.stdout
     # a directory it did not make is refused and left alone
     foreign = tmp_path / "foreign"
     (foreign / "testbed_hybrid").mkdir(parents=True)
