@@ -37,13 +37,12 @@ from std_msgs.msg import Float64MultiArray
 from visualization_msgs.msg import MarkerArray
 
 from ..core.arm import JOINT_NAMES
-from ..core.disturbance import linearity_warning
-from ..core.modal_plant import ModalPlant
 from ..core.runlimits import check_steps
 from . import PLANT_RUNNING, announce_ready
 from .commands import CommandStream, CommandStreams
 from .plant_diagnostics import ON_TIME_US, PlantDiagnostics, RoundTrips
 from .plant_params import DEFAULT_TIMEOUT_S, PlantParams
+from .plant_step import PlantStep
 from .sensing import PlantSensing, sensors_enabled
 from ..protocol import (
     APPLIED_TOPIC, APPLIED_TORQUE_TOPIC, CLOCK_TOPIC, DIAGNOSTICS_TOPIC, ESTIMATE_TOPIC,
@@ -60,7 +59,7 @@ from ..ros.senders import UntaggedSenders
 from ..ros.qos import DIAGNOSTICS_QOS, stream_qos
 from ..ros.spin import PiezoNode, run_node
 from ..safe_yaml import excerpt
-from ..ros.wire import ArrayWire, ClockWire, JointStateWire, aligned, aligned_empty, decode_checked, stamp
+from ..ros.wire import ArrayWire, ClockWire, JointStateWire, decode_checked, stamp
 
 JOINT_FRAME = "world"
 
@@ -85,26 +84,11 @@ class Plant(PlantDiagnostics, PiezoNode):
         self.streams = CommandStreams(p.mode, model, lambda key: self.faults if key == "commands" else
                                       FaultCounter(self.get_logger()), VOLTAGE_TOPIC, TORQUE_TOPIC)
         self.commands = self.streams.voltages.gate
-        self.modal = ModalPlant.configured(model, self.dt, with_torques=self.streams.with_torques)
-        """``plant.model: modal``: the retained modes stepped (``state`` stays ``X = [Φ η, Φ η̇]``); None: Φ, Γ0."""
-        if self.modal is None:
-            disc = model.discrete(self.dt, with_torques=self.streams.with_torques)
-            # every matrix-vector operand in 64-byte-aligned buffers: identical bytes on every run
-            self._phi, self._gam = aligned(disc.Phi), aligned(disc.Gamma0)
-        c_tip, self._tip_off = model.arm.tip_output()
-        c_j, self._j_off, self._j_k = model.arm.joint_output()
-        self._c_tip, self._c_j = aligned(c_tip), aligned(c_j)
+        self._ubuf = self.streams.u
+        self.step = PlantStep(model, self.dt, self._ubuf, with_torques=self.streams.with_torques,
+                              warn=self.get_logger().warning, info=self.get_logger().info)
+        self.x, self.modal = self.step.x, self.step.modal  # X_k, stepped in place
         n, m = model.n_states, model.n_patches
-        self.x = aligned(model.arm.initial_state())
-        if (beyond := linearity_warning(model.arm, self.x)) is not None:
-            self.get_logger().warning(beyond)
-        if self.modal is not None:
-            self.modal.initial_from_physical(self.x)
-            self.modal.state(out=self.x)
-            self.get_logger().info(f"modal plant: {self.modal.count} of {model.modes.omega.size} modes (up to "
-                                   f"{self.modal.frequencies_hz[-1]:.4g} Hz)")
-        self._ubuf, self._t1, self._t2 = self.streams.u, aligned_empty(n), aligned_empty(n)
-        self._tip, self._jv = aligned_empty(6), aligned_empty(6)
         self.k = 0
         self._m = m
         self._zero = np.zeros(m)
@@ -274,14 +258,10 @@ class Plant(PlantDiagnostics, PiezoNode):
         self._sent_at = time.perf_counter()
         stamp_ns = self._stamp0_ns + k * self.dt_ns
         sec, nsec = stamp(stamp_ns)
-        np.matmul(self._c_tip, x, out=self._tip)
-        np.matmul(self._c_j, x, out=self._jv)
-        jv = self._jv + self._j_off
-        effort = self._j_k * (jv[:3] - self._j_off[:3])
-        if self.streams.with_torques:
-            effort[:2] -= self._ubuf[self._m:]  # the motor torques u_{k-1} held up to this sample
+        # the motor torques u_{k-1} are held up to this sample
+        tip, jv, effort = self.step.outputs(self._ubuf[self._m:] if self.streams.with_torques else None)
         pos = jv[:3] if self._sensing is None else self._sensing.joint_positions(jv[:3])
-        ok = (self.publish_waiting(self._pub_tip, self._wire_tip.encode(k, self._tip + self._tip_off))
+        ok = (self.publish_waiting(self._pub_tip, self._wire_tip.encode(k, tip))
               and self.publish_waiting(self._pub_joint, self._wire_joint.encode(sec, nsec, pos, jv[3:], effort)))
         if ok and (self.params.mode == "realtime" or k % self.params.clock_every == 0 or k == self.n_steps):
             ok = self.publish_waiting(self._pub_clock, self._wire_clock.encode(sec, nsec))
@@ -296,13 +276,7 @@ class Plant(PlantDiagnostics, PiezoNode):
     def _advance(self, u: np.ndarray) -> None:
         """``X_{k+1} = Φ X_k + Γ0 u_k`` (the arithmetic of ``simulate_sampled``)."""
         np.copyto(self._ubuf, u)
-        if self.modal is not None:  # each retained mode by its own propagator, X rebuilt from them
-            self.modal.step(self._ubuf)
-            self.modal.state(out=self.x)
-        else:
-            np.matmul(self._phi, self.x, out=self._t1)
-            np.matmul(self._gam, self._ubuf, out=self._t2)
-            np.add(self._t1, self._t2, out=self.x)
+        self.step.advance()
         if self._sensing is not None:
             self._sensing.applied(self._ubuf)  # u_{k-1} of the next measurement
         self.k += 1
