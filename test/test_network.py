@@ -3,21 +3,26 @@
 The network test needs root and network namespaces (skipped with the reason otherwise): two
 namespaces joined by a veth pair with addresses of their own (10.231.0.1/30 and .2, contacted by
 nothing else), the plant and the recorder in one, the controller in the other; the bag of a
-2 s lockstep run across that link must equal a one-host run's, payload for payload.
+2 s lockstep run across that link must equal a one-host run's, payload for payload; so must the
+README's two-machine recipe, run as written there.
 """
 from __future__ import annotations
 
 import os
+import shlex
+import signal
 import subprocess
+import sys
 import time
 from collections.abc import Iterator
 from pathlib import Path
 from typing import Any
 
 import pytest
-from conftest import TESTBED, wait_for_line
+from conftest import REPO, TESTBED, wait_for_line
 
 from piezoarm_ros.bag import BagReader
+from piezoarm_ros.launch.lease import DomainLease
 from piezoarm_ros.launch.network import Network, Placement
 from piezoarm_ros.launch.sim import run_sim
 
@@ -38,6 +43,28 @@ def test_a_default_node_binds_udp_on_loopback_only(start_node: Any) -> None:
     assert bound, "no UDP socket found for the node (is ss reporting processes?)"
     assert bound == {"127.0.0.1"}, bound
 
+
+
+def test_the_network_entry_takes_peers_then_the_node_and_yaml_parameters(monkeypatch: pytest.MonkeyPatch) -> None:
+    """The README's B$ line shape: ``--peers`` before the positionals takes one value (it does not
+    swallow ``controller`` and the parameters), and each ``NAME:=VALUE`` reaches rcl as YAML
+    (``true`` a bool, not the string the node would refuse)."""
+    from piezoarm_ros.launch import network
+
+    execs: list[tuple[list[str], dict[str, str]]] = []
+    monkeypatch.setattr(os, "execvpe", lambda _file, cmd, env: execs.append((cmd, env)))
+    assert network.main(["--domain-id", "42", "--interface", "127.0.0.1", "--peers", "10.0.0.1,10.0.0.3",
+                         "--peers", "10.0.0.4", "controller", f"config:={TESTBED}", "use_sim_time:=true",
+                         "qos_depth:=7", "mode:=lockstep"]) == 0
+    ((cmd, env),) = execs
+    assert cmd[1:3] == ["-m", "piezoarm_ros.nodes.controller"]
+    ps = [cmd[i + 1] for i, word in enumerate(cmd) if word == "-p"]
+    assert ps == [f'config:="{TESTBED}"', "use_sim_time:=true", "qos_depth:=7", 'mode:="lockstep"']
+    profile = Path(env["FASTRTPS_DEFAULT_PROFILES_FILE"]).read_text()
+    assert all(f"<address>{a}</address>" in profile for a in ("10.0.0.1", "10.0.0.3", "10.0.0.4"))
+    for bad in ("use_sim_time", "x:={a: 1}", "x:="):
+        assert network.main(["--domain-id", "42", "--interface", "127.0.0.1", "controller", bad]) == 2
+    assert len(execs) == 1
 
 def _ip(*args: str) -> None:
     subprocess.run(["ip", *args], check=True, capture_output=True, text=True, timeout=10)
@@ -92,3 +119,112 @@ def test_lockstep_across_a_veth_pair_equals_the_one_host_run(veth_pair: tuple[st
     for topic in a:
         assert a[topic] == b[topic], topic
     assert len(a["/piezoarm/piezo_voltages"]) == 2001
+
+
+README_ADDRESSES = {"10.0.0.1": ADDR_A, "10.0.0.2": ADDR_B}
+"""The README recipe's hosts A and B, and the veth pair's addresses that stand for them."""
+
+
+def readme_recipe() -> dict[str, list[str]]:
+    """The two-machine recipe of README.md as shell words, by host (``A``, ``B``): the indented
+    ``A$ ...`` and ``B$ ...`` lines with their continuation lines."""
+    lines = (REPO / "README.md").read_text().splitlines()
+    recipe: dict[str, list[str]] = {}
+    for i, line in enumerate(lines):
+        if line.startswith(("    A$ ", "    B$ ")):
+            text = line[7:]
+            while text.endswith("\\"):
+                i += 1
+                text = text[:-1] + " " + lines[i].strip()
+            recipe[line[4]] = shlex.split(text)
+    assert set(recipe) == {"A", "B"}, f"README.md: the two-machine recipe (A$, B$ lines) not found: {recipe}"
+    return recipe
+
+
+def as_run_here(words: list[str], *, domain: int, duration: str, out: Path) -> list[str]:
+    """One recipe command as this test runs it: the package from this tree (``piezoarm`` as
+    ``python -m piezoarm_ros.cli``), the veth addresses for the hosts', a free domain, a short
+    run into ``out``; every replaced option must be there (the recipe is run as written)."""
+    replace = {"--domain-id": str(domain), "--duration": duration, "--out": str(out)}
+    found: set[str] = set()
+    cmd = {"piezoarm": [sys.executable, "-m", "piezoarm_ros.cli"], "python": [sys.executable]}[words[0]]
+    for before, word in zip(words, words[1:]):
+        if before in replace:
+            word = replace[before]
+            found.add(before)
+        for host, addr in README_ADDRESSES.items():
+            word = word.replace(host, addr)
+        cmd.append(word.replace("$PWD", str(REPO)))
+    assert found >= {"--domain-id"} and (words[0] != "piezoarm" or found == set(replace)), (words, found)
+    return cmd
+
+
+def rosbags_payloads(bag: Path) -> dict[str, list[bytes]]:
+    """Every message's CDR bytes by topic, in the bag's order, read with ``rosbags`` (not this package)."""
+    from rosbags.rosbag2 import Reader
+
+    out: dict[str, list[bytes]] = {}
+    with Reader(bag) as reader:
+        for conn in reader.connections:
+            out.setdefault(conn.topic, [])
+        for conn, _t, raw in reader.messages():
+            out[conn.topic].append(bytes(raw))
+    return out
+
+
+def test_the_readme_two_machine_recipe_equals_the_one_host_run(veth_pair: tuple[str, str], tmp_path: Path) -> None:
+    """README's recipe, run as written: ``piezoarm sim ... --remote-controller`` in one namespace
+    (host A), the controller through ``python -m piezoarm_ros.launch.network`` in the other (B),
+    B stopped with Ctrl-C once A's run has ended; the bag equals a one-host run's, topic by topic."""
+    ns = dict(zip("AB", veth_pair))
+    recipe = readme_recipe()
+    with DomainLease() as lease:  # a domain no concurrent run of this machine uses (claimed again by A)
+        domain = lease.domain_id
+    cmds = {host: ["ip", "netns", "exec", ns[host],
+                   *as_run_here(words, domain=domain, duration="2", out=tmp_path / "split" / "run")]
+            for host, words in recipe.items()}
+    logs = {host: open(tmp_path / f"{host}.log", "w") for host in cmds}
+    procs: dict[str, subprocess.Popen[bytes]] = {}
+    try:
+        for host in ("A", "B"):
+            procs[host] = subprocess.Popen(cmds[host], cwd=REPO, stdin=subprocess.DEVNULL, stdout=logs[host],
+                                           stderr=subprocess.STDOUT)
+        deadline = time.monotonic() + 150
+        while (code_a := procs["A"].poll()) is None:  # B ending first (a refused argument or parameter) fails at once
+            assert procs["B"].poll() is None, "B ended during A's run:\n" + (tmp_path / "B.log").read_text()
+            assert time.monotonic() < deadline, "A's run did not end within 150 s"
+            time.sleep(0.1)
+        assert procs["B"].poll() is None, (tmp_path / "B.log").read_text()
+        procs["B"].send_signal(signal.SIGINT)
+        code_b = procs["B"].wait(timeout=30)
+    finally:
+        for proc in procs.values():
+            if proc.poll() is None:
+                proc.kill()
+                proc.wait()
+        for log in logs.values():
+            log.close()
+    assert code_a == 0, (tmp_path / "A.log").read_text()
+    assert code_b == 0, (tmp_path / "B.log").read_text()
+    local = run_sim(TESTBED, tmp_path / "local" / "run", duration_s=2.0, log=None, timeout_s=150)
+    a, b = rosbags_payloads(tmp_path / "split" / "run"), rosbags_payloads(local.out)
+    assert set(a) == set(b)
+    # A lockstep /diagnostics holds simulated-time figures only, so it is compared byte for byte
+    # too, less one message: the controller's end-of-run report, which it publishes when it is
+    # stopped. The one-host launcher stops it before the recorder; B is stopped after A's
+    # recorder has closed the bag, so the split bag cannot hold it.
+    reports = [raw for raw in b["/diagnostics"] if _reporter(raw) == "controller"]
+    assert len(reports) == 1
+    b["/diagnostics"].remove(reports[0])
+    for topic in sorted(a):
+        assert a[topic] == b[topic], f"{topic}: {len(a[topic])} messages split, {len(b[topic])} on one host"
+    assert len(a["/piezoarm/piezo_voltages"]) == 2001
+
+
+def _reporter(raw: bytes) -> str:
+    """Which node a /diagnostics message is from (``plant``, ``controller``), decoded by rosbags."""
+    from rosbags.typesys import Stores, get_typestore
+
+    msg = get_typestore(Stores.ROS2_JAZZY).deserialize_cdr(raw, "diagnostic_msgs/msg/DiagnosticArray")
+    (status,) = msg.status
+    return status.name.rsplit(": ", 1)[1]

@@ -11,7 +11,7 @@ from typing import Any
 import yaml
 
 from ..errors import ConfigError
-from ..launch.network import RANGES, Network
+from ..launch.network import PEERS_HELP, RANGES, Network, peer_addresses
 from ..launch.sim import run_sim
 
 
@@ -39,8 +39,7 @@ def register(sub: argparse._SubParsersAction) -> None:
     p.add_argument("--quiet", action="store_true", help="do not forward the nodes' output")
     p.add_argument("--interface", metavar="ADDR|NAME",
                    help="let DDS use this IPv4 address (or interface) of this host instead of loopback only")
-    p.add_argument("--peers", nargs="+", default=[], metavar="ADDR",
-                   help="with --interface: the other hosts' addresses (initial peers of discovery)")
+    p.add_argument("--peers", action="append", default=[], metavar="ADDR[,ADDR...]", help=PEERS_HELP)
     p.add_argument("--discovery-range", choices=RANGES,
                    help="ROS_AUTOMATIC_DISCOVERY_RANGE (default SYSTEM_DEFAULT: the launcher's transports)")
     p.add_argument("--remote-controller", action="store_true",
@@ -64,7 +63,7 @@ def cmd_sim(args: argparse.Namespace) -> int:
             args.config, args.out, duration_s=args.duration, mode=args.mode, control=args.control == "on",
             domain_id=args.domain_id, baseline=args.baseline, params=_parse_params(args.param),
             log=None if args.quiet else sys.stderr,
-            network=Network(args.interface, tuple(args.peers), args.discovery_range),
+            network=Network(args.interface, peer_addresses(args.peers), args.discovery_range),
             remote_controller=args.remote_controller,
             compose=args.compose,
         )

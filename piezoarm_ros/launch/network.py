@@ -29,8 +29,10 @@ import ipaddress
 import socket
 import subprocess
 from dataclasses import dataclass
+from typing import Any
 
 from ..errors import ConfigError
+from ..safe_yaml import excerpt, load_yaml_text
 
 RANGES = ("LOCALHOST", "SUBNET", "SYSTEM_DEFAULT", "OFF")
 LOOPBACK_ADDRESS = "127.0.0.1"
@@ -133,10 +135,43 @@ def peers_xml(network: Network) -> str:
     return unicast + f"        <initialPeersList>{locators}</initialPeersList>\n"
 
 
+def peer_addresses(values: list[str]) -> tuple[str, ...]:
+    """The addresses of ``--peers`` given as ``ADDR[,ADDR...]``, the option repeatable (one
+    value each, so that it never takes the positionals after it), in the order given."""
+    return tuple(peer.strip() for value in values for peer in value.split(",") if peer.strip())
+
+
+PEERS_HELP = ("with --interface: the other hosts' IPv4 addresses, ADDR[,ADDR...] (repeatable; initial peers "
+              "of discovery)")
+
+
+def node_parameters(items: list[str]) -> dict[str, Any]:
+    """``NAME:=VALUE`` items as ``ros2 run``'s ``-p`` reads them: each value a YAML scalar or a
+    flow sequence of scalars (``true`` a bool, ``1`` an int, ``0.5`` a float, ``"1"`` or any
+    other text a string), read with :func:`~piezoarm_ros.safe_yaml.load_yaml_text`; one-line
+    :class:`ConfigError` for an item without ``:=`` or a value ROS cannot hold."""
+    params: dict[str, Any] = {}
+    for item in items:
+        name, sep, text = item.partition(":=")
+        if not sep or not name:
+            raise ConfigError(f"parameter {excerpt(item)} is not allowed (allowed: NAME:=VALUE)")
+        try:
+            value = load_yaml_text(text, max_depth=2)
+        except ConfigError as exc:
+            raise ConfigError(f"parameter {name}: {exc} (allowed: a YAML scalar or flow sequence)") from None
+        scalars = value if isinstance(value, list) else [value]
+        if not all(isinstance(v, (bool, int, float, str)) for v in scalars) or (isinstance(value, list) and not value):
+            raise ConfigError(f"parameter {name}: {excerpt(text)} is not allowed (allowed: a bool, int, float or "
+                              f"string, or a non-empty [list] of them; quote text that YAML reads otherwise)")
+        params[name] = value
+    return params
+
+
 def main(argv: list[str] | None = None) -> int:
-    """``python -m piezoarm_ros.launch.network --domain-id D --interface ADDR --peers ADDR NODE
-    [NAME:=VALUE ...]``: run one node with a network run's DDS environment (the other host of a
-    two-machine run, e.g. the controller beside ``piezoarm sim --remote-controller``)."""
+    """``python -m piezoarm_ros.launch.network --domain-id D --interface ADDR [--peers ADDR[,ADDR...]]
+    NODE [NAME:=VALUE ...]``: run one node with a network run's DDS environment (the other host of
+    a two-machine run, e.g. the controller beside ``piezoarm sim --remote-controller``). Each
+    ``NAME:=VALUE`` is a node parameter, its value read as YAML (:func:`node_parameters`)."""
     import argparse
     import os
     import sys
@@ -147,17 +182,18 @@ def main(argv: list[str] | None = None) -> int:
     p = argparse.ArgumentParser(prog="python -m piezoarm_ros.launch.network", description=main.__doc__)
     p.add_argument("--domain-id", type=int, required=True, help="the run's ROS domain (as given to piezoarm sim)")
     p.add_argument("--interface", required=True, metavar="ADDR|NAME")
-    p.add_argument("--peers", nargs="+", default=[], metavar="ADDR")
+    p.add_argument("--peers", action="append", default=[], metavar="ADDR[,ADDR...]", help=PEERS_HELP)
     p.add_argument("--discovery-range", choices=RANGES)
     p.add_argument("node", choices=("plant", "controller", "recorder"))
     p.add_argument("params", nargs="*", metavar="NAME:=VALUE")
     args = p.parse_args(argv)
     try:
-        env = ros_env(args.domain_id, network=Network(args.interface, tuple(args.peers), args.discovery_range))
+        params = node_parameters(args.params)
+        env = ros_env(args.domain_id, network=Network(args.interface, peer_addresses(args.peers),
+                                                      args.discovery_range))
     except ConfigError as exc:
         print(f"error: {exc}", file=sys.stderr)
         return 2
-    params = dict(item.split(":=", 1) for item in args.params)
     cmd = node_command(args.node, params, params_file=nodes_params_file())
     os.execvpe(cmd[0], cmd, env)
     return 0  # pragma: no cover
