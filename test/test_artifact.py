@@ -101,10 +101,20 @@ def test_metadata_says_the_clock_and_keeps_discovered_qos(twins: list[SimResult]
     assert meta["custom_data"]["piezoarm.clock"] == "simulation"
     assert meta["starting_time"]["nanoseconds_since_epoch"] == 0
     assert meta["duration"]["nanoseconds"] == STEPS * DT_NS
+    # rosbag2 stores one offered profile per discovered publisher: /diagnostics has the plant's
+    # and the controller's, every other topic one publisher
+    publishers = {"/diagnostics": 2}
     for entry in meta["topics_with_message_count"]:
-        (qos,) = entry["topic_metadata"]["offered_qos_profiles"]
-        # another process's publisher as DDS discovery reports it (rosbag2 stores it so)
-        assert (qos["history"], qos["depth"]) == ("unknown", 0), entry["topic_metadata"]["name"]
+        name, profiles = entry["topic_metadata"]["name"], entry["topic_metadata"]["offered_qos_profiles"]
+        assert len(profiles) == publishers.get(name, 1), name
+        for qos in profiles:  # another participant's publisher as DDS discovery reports it (rosbag2 stores it so)
+            assert (qos["history"], qos["depth"]) == ("unknown", 0), name
+    from rosbags.rosbag2 import Reader
+
+    with Reader(twins[0].out) as reader:  # an independent reader takes the lists too
+        read = {c.topic: len(c.ext.offered_qos_profiles) for c in reader.connections}
+    assert read == {e["topic_metadata"]["name"]: publishers.get(e["topic_metadata"]["name"], 1)
+                    for e in meta["topics_with_message_count"]}
 
 
 def test_markers_draw_the_tip_where_tip_state_is(twins: list[SimResult]) -> None:

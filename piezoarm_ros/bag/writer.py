@@ -4,7 +4,7 @@ from __future__ import annotations
 
 import os
 import threading
-from collections.abc import Mapping
+from collections.abc import Mapping, Sequence
 from pathlib import Path
 from typing import IO
 
@@ -130,7 +130,7 @@ class BagWriter(Closing):
         """Messages written so far, on all topics."""
         return sum(self.counts.values())
 
-    def add_topic(self, topic: str, msg_type: str, qos: QosProfile | None = None) -> None:
+    def add_topic(self, topic: str, msg_type: str, qos: QosProfile | Sequence[QosProfile] | None = None) -> None:
         """Declare a topic before writing to it.
 
         Parameters
@@ -141,8 +141,10 @@ class BagWriter(Closing):
             Message type as ``'pkg/msg/Type'``; its ``.msg`` and ``.json``
             interface files must be installed (any ROS 2 message package).
         qos
-            The QoS the topic's publishers offer; ``None`` records no offered
-            profile (playback then uses rosbag2's default).
+            The QoS the topic's publishers offer: one profile, or one per
+            publisher as rosbag2's recorder stores them (a list, in its
+            order); ``None`` or an empty list records no offered profile
+            (playback then uses rosbag2's default).
 
         Raises
         ------
@@ -157,7 +159,7 @@ class BagWriter(Closing):
         except BagError as exc:
             raise BagError(f"{exc} (topic {topic})") from exc
         metadata = {
-            "offered_qos_profiles": qos_yaml([] if qos is None else [qos.to_rosbag2_dict()]),
+            "offered_qos_profiles": qos_yaml([q.to_rosbag2_dict() for q in _profiles(qos)]),
             "topic_type_hash": schema.type_hash,
         }
         self.add_topic_record(
@@ -291,3 +293,12 @@ class BagWriter(Closing):
         if self._closed:
             raise BagError(f"{self.path}: the bag writer is closed")
         self._mcap.check_writable()
+
+
+def _profiles(qos: QosProfile | Sequence[QosProfile] | None) -> list[QosProfile]:
+    """``qos`` of :meth:`BagWriter.add_topic` as a list of profiles; :class:`BagError` for anything else."""
+    profiles = [] if qos is None else [qos] if isinstance(qos, QosProfile) else list(qos)
+    for profile in profiles:
+        if not isinstance(profile, QosProfile):
+            raise BagError(f"offered QoS {profile!r} is not allowed (allowed: a QosProfile, or a list of them)")
+    return profiles

@@ -4,7 +4,8 @@ Topics: the ``topics`` parameter, or, when empty, every topic under the node's n
 ``/clock`` and ``/diagnostics``, found through the graph and re-scanned every ``scan_period_s``.
 Each is subscribed raw (the CDR bytes as DDS delivered them) with a QoS compatible with its
 publishers (:func:`~piezoarm_ros.ros.qos.compatible_qos`, KEEP_ALL) and written with
-:class:`~piezoarm_ros.bag.BagWriter` with the offered QoS. As in rosbag2, a message's log time is
+:class:`~piezoarm_ros.bag.BagWriter` with the offered QoS, one profile per discovered
+publisher as rosbag2 stores them (:func:`offered_profiles`). As in rosbag2, a message's log time is
 when DDS received it, its publish time when it was sent (rmw's ``MessageInfo``, wall clock, ns).
 
 Why batches: the subscriptions are the node's direct inputs (:mod:`piezoarm_ros.ros.inputs`);
@@ -35,7 +36,7 @@ from typing import Any
 
 from rclpy.clock import Clock, ClockType
 
-from ..bag import BagWriter
+from ..bag import BagWriter, QosProfile
 from ..errors import BagError, ConfigError
 from ..protocol import CLOCK_TOPIC, DIAGNOSTICS_TOPIC
 from ..core.provenance import config_custom_data
@@ -43,7 +44,7 @@ from ..ros.graph import message_class, resolve_topic
 from ..safe_yaml import excerpt
 from ..ros.libc import release_free_memory
 from ..ros.params import param
-from ..ros.qos import compatible_qos, offered_to_bag_qos, weakest_offer
+from ..ros.qos import compatible_qos, offered_to_bag_qos
 from ..ros.simtime import ReorderBuffer, clock_custom_data
 from ..ros.spin import PiezoNode, run_node
 
@@ -110,7 +111,8 @@ class Recorder(PiezoNode):
         if self._sim and not p.step_dt_s > 0:
             raise ConfigError("parameter step_dt_s: must be > 0 with time_source simulation (the simulation.dt_s)")
         self._reorder = ReorderBuffer(p.step_dt_s, int(p.reorder_window_s * 1e9)) if self._sim else None
-        self._pending: dict[str, tuple[str, Any]] = {}  # simulation: topics registered at their first message
+        # simulation: each topic not registered yet (at its first message): its type and the publishers seen so far
+        self._pending: dict[str, tuple[str, dict[bytes, tuple[str, str, QosProfile]]]] = {}
         self._types: dict[str, str] = {}
         # simulation: chunks end every flush_period_s of simulated time (a wall-clock flush would cut
         # them at other messages each run)
@@ -139,7 +141,10 @@ class Recorder(PiezoNode):
         return topic.startswith(self._prefix) or topic in GLOBAL_TOPICS
 
     def _scan(self) -> None:
-        """Subscribe to every wanted topic that has a publisher and is not recorded yet."""
+        """Subscribe to every wanted topic that has a publisher and is not recorded yet; note the
+        publishers of the topics not registered in the bag yet."""
+        for topic in list(self._pending):
+            self._seen(topic, self.get_publishers_info_by_topic(topic))
         for topic, types in self.get_topic_names_and_types():
             if topic in self._subs or topic in self._skipped or not self._wants(topic):
                 continue
@@ -150,23 +155,38 @@ class Recorder(PiezoNode):
                 self._skip(topic, f"it has several types ({', '.join(types)})")
                 continue
             msg_type = types[0]
-            offered = weakest_offer([i.qos_profile for i in infos])
             try:
                 cls = message_class(msg_type)
-                if self._sim:
-                    self._pending[topic] = (msg_type, offered_to_bag_qos(offered))
+                if self._sim:  # registered at its first message, with the publishers seen until then
+                    self._pending[topic] = (msg_type, {})
+                    self._seen(topic, infos)
                 else:
-                    self._writer.add_topic(topic, msg_type, offered_to_bag_qos(offered))
+                    self._writer.add_topic(topic, msg_type, offered_profiles(_endpoints(infos).values()))
                 self._types[topic] = msg_type
             except (BagError, ImportError, AttributeError, ValueError) as exc:
                 self._skip(topic, str(exc))
                 continue
+            qos = compatible_qos([i.qos_profile for i in infos])
             self._subs[topic] = self.create_direct_subscription(
-                cls, topic, partial(self._on_message, topic), compatible_qos([offered]), with_info=True)
+                cls, topic, partial(self._on_message, topic), qos, with_info=True)
             if self._reorder is not None:
                 self._reorder.expect(topic)
-            self.get_logger().info(f"recording {topic} ({msg_type}, {offered.reliability.name.lower()}, "
-                                   f"{offered.durability.name.lower()})")
+            self.get_logger().info(f"recording {topic} ({msg_type}, {qos.reliability.name.lower()}, "
+                                   f"{qos.durability.name.lower()})")
+
+    def _seen(self, topic: str, infos: list[Any]) -> None:
+        """Simulation time: add the publishers ``infos`` of the pending ``topic`` to those seen."""
+        pending = self._pending.get(topic)
+        if pending is not None:
+            pending[1].update(_endpoints(infos))
+
+    def _register(self, topic: str) -> None:
+        """Simulation time: declare ``topic`` in the bag, with one offered profile per publisher
+        seen from its subscription until now (a publisher that left before its first message was
+        written still counts: the profiles do not depend on when the recorder got there)."""
+        self._seen(topic, self.get_publishers_info_by_topic(topic))
+        msg_type, seen = self._pending.pop(topic)
+        self._writer.add_topic(topic, msg_type, offered_profiles(seen.values()))
 
     def _skip(self, topic: str, why: str) -> None:
         self._skipped.add(topic)
@@ -190,12 +210,11 @@ class Recorder(PiezoNode):
                 self._writer.flush()
                 self._next_flush_ns = (t // self._flush_ns + 1) * self._flush_ns
             if topic in self._pending:
-                msg_type, qos = self._pending.pop(topic)
-                self._writer.add_topic(topic, msg_type, qos)
+                self._register(topic)
             self._writer.write(topic, data, t, t)
         if final:
             for topic in sorted(self._pending):
-                self._writer.add_topic(topic, *self._pending.pop(topic))
+                self._register(topic)
             if reorder.late:
                 self.get_logger().warning(f"{reorder.late} messages came more than reorder_window_s after "
                                           "newer ones: written out of time order")
@@ -262,6 +281,20 @@ class Recorder(PiezoNode):
         lines += [f"  {topic}: {n}" for topic, n in sorted(counts.items())]
         print("\n".join(lines), flush=True)
         sys.stdout.flush()
+
+
+def _endpoints(infos: list[Any]) -> dict[bytes, tuple[str, str, QosProfile]]:
+    """Discovered publishers (rclpy ``TopicEndpointInfo``) by endpoint GID: node namespace, node
+    name and the offered QoS as the bag stores it (:func:`~piezoarm_ros.ros.qos.offered_to_bag_qos`)."""
+    return {bytes(i.endpoint_gid): (i.node_namespace, i.node_name, offered_to_bag_qos(i.qos_profile)) for i in infos}
+
+
+def offered_profiles(endpoints: Any) -> list[QosProfile]:
+    """A topic's ``offered_qos_profiles``: one per publisher, as rosbag2's recorder stores them
+    (``offered_qos_profiles_for_topic``, one per discovered endpoint), here in a fixed order (by
+    node namespace and name, then profile) instead of discovery's, so that two runs give the same
+    file. ``endpoints``: ``(node namespace, node name, profile)`` of each publisher."""
+    return [qos for _ns, _name, qos in sorted(endpoints, key=lambda e: (e[0], e[1], repr(e[2])))]
 
 
 def main(args: list[str] | None = None) -> int:

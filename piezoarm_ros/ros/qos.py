@@ -45,13 +45,6 @@ DIAGNOSTICS_QOS = QoSProfile(history=HistoryPolicy.KEEP_LAST, depth=10,
                              reliability=ReliabilityPolicy.RELIABLE, durability=DurabilityPolicy.VOLATILE)
 
 
-def weakest_offer(offers: list[QoSProfile]) -> QoSProfile:
-    """Of the profiles offered by a topic's publishers, the one a subscription must match so that
-    it matches every publisher: best effort if any publisher is, volatile if any is."""
-    return min(offers, key=lambda q: (q.reliability != ReliabilityPolicy.BEST_EFFORT,
-                                      q.durability != DurabilityPolicy.VOLATILE))
-
-
 def compatible_qos(offers: list[QoSProfile], *, depth: int | None = None,
                    transient_local: bool = True) -> QoSProfile:
     """The subscription QoS compatible with every publisher offering one of ``offers`` (the
