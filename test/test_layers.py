@@ -2,8 +2,9 @@
 
 Layers, bottom to top (each a folder, or the one module ``bag``):
 ``core`` -> ``bag`` -> ``analysis`` -> ``ros`` -> ``nodes`` -> ``launch`` -> ``cli``.
-``errors``, ``nofollow`` (opening a file never through a symlink), ``protocol`` (names and the step tag) and ``safe_yaml`` (bounded YAML reading) sit
-below all of them, in that order. A module may import
+``errors``, ``nofollow`` (opening a file never through a symlink), ``lockdir`` (the per-user
+directory of lock files and the Fast DDS profile), ``protocol`` (names and the step tag) and
+``safe_yaml`` (bounded YAML reading) sit below all of them, in that order. A module may import
 its own layer and the layers below; ``core``, ``bag`` and ``analysis`` import no ROS at all.
 """
 from __future__ import annotations
@@ -15,7 +16,7 @@ import pytest
 
 PACKAGE = Path(__file__).resolve().parents[1] / "piezoarm_ros"
 LAYERS = ("core", "bag", "analysis", "ros", "nodes", "launch", "cli")
-BASE = ("errors", "nofollow", "protocol", "safe_yaml")
+BASE = ("errors", "nofollow", "lockdir", "protocol", "safe_yaml")
 """Modules below every layer, bottom first: each may import the ones before it."""
 ROS_MODULES = ("rclpy", "rcl_interfaces", "std_msgs", "sensor_msgs", "rosgraph_msgs", "diagnostic_msgs",
                "builtin_interfaces")

@@ -12,7 +12,7 @@ from conftest import REPO, TESTBED
 
 from piezoarm_ros.errors import ConfigError
 from piezoarm_ros.launch.lease import DomainLease
-from piezoarm_ros.launch.lockdir import lock_dir
+from piezoarm_ros.lockdir import lock_dir
 
 DOMAIN = 77
 

@@ -29,10 +29,23 @@ from piezoarm_ros.launch.sim import run_sim
 ADDR_A, ADDR_B = "10.231.0.1", "10.231.0.2"
 
 
-def udp_bound_addresses(pid: int) -> set[str]:
-    """Local addresses of the UDP sockets of process ``pid`` (``ss -ulpn``)."""
-    out = subprocess.run(["ss", "-ulpnH"], capture_output=True, text=True, check=True).stdout
+def udp_bound_addresses(pid: int, prefix: tuple[str, ...] = ()) -> set[str]:
+    """Local addresses of the UDP sockets of process ``pid`` (``ss -ulpn``, run after ``prefix``:
+    ``ip netns exec NS`` for a process in a namespace)."""
+    out = subprocess.run([*prefix, "ss", "-ulpnH"], capture_output=True, text=True, check=True).stdout
     return {line.split()[3].rsplit(":", 1)[0] for line in out.splitlines() if f"pid={pid}," in line}
+
+
+def settled_udp_addresses(proc: subprocess.Popen[bytes], prefix: tuple[str, ...] = (), timeout: float = 60.0) -> set[str]:
+    """The UDP addresses ``proc`` has bound once its DDS participant is up (its first sockets, then
+    1 s of discovery, the transports all open by then)."""
+    deadline = time.monotonic() + timeout
+    while not udp_bound_addresses(proc.pid, prefix):
+        assert proc.poll() is None, f"exited with {proc.returncode} before binding UDP"
+        assert time.monotonic() < deadline, "no UDP socket found for the process (is ss reporting processes?)"
+        time.sleep(0.2)
+    time.sleep(1.0)
+    return udp_bound_addresses(proc.pid, prefix)
 
 
 def test_a_default_node_binds_udp_on_loopback_only(start_node: Any) -> None:
@@ -43,6 +56,95 @@ def test_a_default_node_binds_udp_on_loopback_only(start_node: Any) -> None:
     assert bound, "no UDP socket found for the node (is ss reporting processes?)"
     assert bound == {"127.0.0.1"}, bound
 
+
+ALONE = {
+    "controller node": ["-m", "piezoarm_ros.nodes.controller", "--ros-args", "-p", f"config:={TESTBED}"],
+    "player node": ["-m", "piezoarm_ros.nodes.player", "{bag}", "--loop"],
+    "piezoarm replay": ["-m", "piezoarm_ros.cli", "replay", "{bag}", "--loop"],
+    "piezoarm topic echo": ["-m", "piezoarm_ros.cli", "topic", "echo", "/piezoarm/tip_state", "--spin-time", "60"],
+}
+"""Processes started by hand, not by the launcher (what ``ros2 run`` and the console scripts run)."""
+
+
+@pytest.fixture(scope="module")
+def small_bag(tmp_path_factory: pytest.TempPathFactory) -> Path:
+    from piezoarm_ros.bag import BagWriter, QosProfile
+
+    path = tmp_path_factory.mktemp("alone") / "bag"
+    with BagWriter(path) as writer:  # an empty Float64MultiArray (CDR header, empty layout, no data)
+        writer.add_topic("/piezoarm/tip_state", "std_msgs/msg/Float64MultiArray", QosProfile())
+        for k in range(100):
+            writer.write("/piezoarm/tip_state", bytes([0, 1, 0, 0]) + bytes(12), k * 10_000_000)
+    return path
+
+
+@pytest.fixture
+def lo_namespace() -> Iterator[str]:
+    """A network namespace with its loopback only, removed afterwards: where a node on DDS's
+    defaults (multicast discovery on every interface) would reach no other host."""
+    if os.geteuid() != 0:
+        pytest.skip("network namespaces need root")
+    ns = f"piezoarm-lo{os.getpid() % 100000}"
+    try:
+        _ip("netns", "add", ns)
+    except subprocess.CalledProcessError as exc:
+        pytest.skip(f"cannot create a network namespace here: {exc.stderr.strip()}")
+    try:
+        _ip("-n", ns, "link", "set", "lo", "up")
+        yield ns
+    finally:
+        subprocess.run(["ip", "netns", "del", ns], capture_output=True, timeout=10)
+
+
+@pytest.mark.parametrize("discovery", ["LOCALHOST", "unset"])
+@pytest.mark.parametrize("what", list(ALONE))
+def test_a_node_started_alone_binds_udp_on_loopback_only(what: str, discovery: str, small_bag: Path,
+                                                         request: pytest.FixtureRequest, tmp_path: Path) -> None:
+    """A node, the player and ``piezoarm topic`` started in a shell without a Fast DDS profile bind
+    UDP on 127.0.0.1 only, with ``ROS_AUTOMATIC_DISCOVERY_RANGE=LOCALHOST`` and with it unset (rmw's
+    default, SUBNET: checked in a namespace of its own, so that a failure reaches no other host)."""
+    from piezoarm_ros.ros.transports import PROFILE_ENV
+
+    prefix: tuple[str, ...] = ()
+    if discovery == "unset":
+        prefix = ("ip", "netns", "exec", request.getfixturevalue("lo_namespace"))
+    env = {k: v for k, v in os.environ.items()
+           if k not in (*PROFILE_ENV, "ROS_AUTOMATIC_DISCOVERY_RANGE", "ROS_STATIC_PEERS", "ROS_LOCALHOST_ONLY")}
+    if discovery == "LOCALHOST":
+        env["ROS_AUTOMATIC_DISCOVERY_RANGE"] = "LOCALHOST"
+    cmd = [*prefix, sys.executable, *(arg.format(bag=small_bag) for arg in ALONE[what])]
+    with DomainLease() as lease, open(tmp_path / "out.log", "w") as log:
+        env["ROS_DOMAIN_ID"] = str(lease.domain_id)
+        proc = subprocess.Popen(cmd, cwd=REPO, env=env, stdin=subprocess.DEVNULL, stdout=log, stderr=subprocess.STDOUT)
+        try:
+            bound = settled_udp_addresses(proc, prefix)
+        finally:
+            proc.send_signal(signal.SIGINT)
+            try:
+                proc.wait(timeout=20)
+            except subprocess.TimeoutExpired:
+                proc.kill()
+                proc.wait()
+    assert bound == {"127.0.0.1"}, (bound, (tmp_path / "out.log").read_text())
+
+
+def test_the_loopback_default_leaves_an_explicit_choice_alone(tmp_path: Path) -> None:
+    """Each of a named profile, a discovery range other than LOCALHOST, static peers or another rmw
+    keeps its transports; otherwise the profile is the launcher's loopback one."""
+    from piezoarm_ros.ros.transports import FASTDDS_PROFILE, loopback_by_default
+
+    for explicit in ({"FASTRTPS_DEFAULT_PROFILES_FILE": "/x.xml"}, {"FASTDDS_DEFAULT_PROFILES_FILE": "/x.xml"},
+                     {"ROS_AUTOMATIC_DISCOVERY_RANGE": "SUBNET"}, {"ROS_AUTOMATIC_DISCOVERY_RANGE": "SYSTEM_DEFAULT"},
+                     {"ROS_STATIC_PEERS": "10.0.0.2"}, {"RMW_IMPLEMENTATION": "rmw_cyclonedds_cpp"}):
+        env = dict(explicit)
+        assert loopback_by_default(env) is None and env == explicit, explicit
+    for default in ({}, {"ROS_AUTOMATIC_DISCOVERY_RANGE": "LOCALHOST", "ROS_LOCALHOST_ONLY": "1"},
+                    {"RMW_IMPLEMENTATION": "rmw_fastrtps_cpp"}):
+        env = dict(default)
+        path = loopback_by_default(env)
+        assert path is not None and path.read_text() == FASTDDS_PROFILE
+        assert env["FASTRTPS_DEFAULT_PROFILES_FILE"] == str(path), default
+        assert env["ROS_AUTOMATIC_DISCOVERY_RANGE"] == "SYSTEM_DEFAULT" and "ROS_LOCALHOST_ONLY" not in env
 
 
 def test_the_network_entry_takes_peers_then_the_node_and_yaml_parameters(monkeypatch: pytest.MonkeyPatch) -> None:

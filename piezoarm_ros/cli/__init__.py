@@ -45,6 +45,13 @@ SUBCOMMAND_MODULES = (
 )
 
 
+DDS_COMMANDS = ("replay", "topic")
+"""Subcommands that are DDS participants themselves: on the process's own command line they bind
+DDS to loopback unless the environment says otherwise
+(:func:`~piezoarm_ros.ros.transports.loopback_by_default`; ``sim`` gives its nodes their own
+environment, :mod:`piezoarm_ros.launch.dds`)."""
+
+
 @contextmanager
 def ctrl_c_after_imports() -> Iterator[None]:
     """Around a subcommand's lazy import of C extensions (rclpy, matplotlib): a Ctrl-C meanwhile is
@@ -85,6 +92,10 @@ def main(argv: list[str] | None = None) -> int:
             raise KeyboardInterrupt
         args = parser.parse_args(argv)
         command = args.command
+        if argv is None and command in DDS_COMMANDS:  # a program calling main(argv) owns its environment
+            from ..ros.transports import loopback_by_default
+
+            loopback_by_default()
         started = True
         return int(args.func(args) or 0)
     except PiezoarmError as exc:

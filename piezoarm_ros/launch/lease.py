@@ -1,8 +1,8 @@
 """An exclusive claim on a ROS domain id among the runs of this machine (``flock``), so that
 concurrent ``piezoarm sim`` runs and test sessions never share a domain.
 
-The lock files live in the per-user directory of :func:`~piezoarm_ros.launch.lockdir.lock_dir`,
-are opened with ``O_NOFOLLOW`` (:func:`~piezoarm_ros.launch.lockdir.open_lock`) and removed when
+The lock files live in the per-user directory of :func:`~piezoarm_ros.lockdir.lock_dir`,
+are opened with ``O_NOFOLLOW`` (:func:`~piezoarm_ros.lockdir.open_lock`) and removed when
 the lease ends. Removing a lock file while others may open it is safe because a claim counts
 only once the locked file is still the one at the path (same inode): one that was removed
 meanwhile is let go and the path tried again. When each domain was last given back is kept in
@@ -17,7 +17,7 @@ import time
 from pathlib import Path
 
 from ..errors import BagError, ConfigError
-from .lockdir import lock_dir, open_lock, read_file, write_file
+from ..lockdir import lock_dir, open_lock, read_file, write_file
 
 DOMAIN_IDS = range(10, 102)  # 0-101 are the safe ROS domain ids on Linux; leave 0-9 to others
 RELEASED_FILE = "released"

@@ -71,6 +71,7 @@ from ..ros.playback import PlannedTopic, ReplayOptions, ReplayResult, add_argume
 from ..ros.qos import compatible_qos, load_qos_overrides
 from ..ros.spin import ros_arguments_error
 from ..ros.stop import StopRequest, stop_signals
+from ..ros.transports import loopback_by_default
 
 NODE_NAME = "replay"
 MIN_LOOP_SPAN_NS = 1_000_000
@@ -377,7 +378,9 @@ def main(args: list[str] | None = None) -> int:
 
     ROS arguments after ``--ros-args`` (e.g. ``-r /piezoarm/state:=/other/state``,
     ``--log-level``) go to ``rclpy.init``. A bad bag or bad options give one line on stderr and
-    exit code 2; SIGINT and SIGTERM end the playback with 0.
+    exit code 2; SIGINT and SIGTERM end the playback with 0. On the process's own command line
+    (``args`` None) DDS is bound to loopback unless the environment says otherwise
+    (:func:`~piezoarm_ros.ros.transports.loopback_by_default`).
     """
     from rclpy.utilities import remove_ros_args
 
@@ -385,6 +388,8 @@ def main(args: list[str] | None = None) -> int:
     parser = argparse.ArgumentParser(prog="replay", description="Republish a recorded bag (like ros2 bag play).")
     add_arguments(parser)
     try:
+        if args is None:
+            loopback_by_default()
         try:
             own = remove_ros_args(argv)
         except Exception as exc:  # noqa: BLE001 -- rcl refuses a bad --ros-args with a bare RCLError

@@ -42,6 +42,7 @@ from .rclpy_private import RCLError, HandleWait
 from .libc import follow_launcher
 from .spin import HOUSEKEEPING_S, PiezoNode, make_executor, ros_arguments_error
 from .stop import StopRequest, stop_signals
+from .transports import loopback_by_default
 
 NodeFactory = Callable[[Context], PiezoNode]
 
@@ -158,9 +159,17 @@ def run_composed(name: str, factories: Sequence[tuple[str, NodeFactory]], args: 
     SIGINT/SIGTERM asks, stop them in reverse order.
 
     A :class:`PiezoarmError` or a refused command line while building a node is one FATAL line
-    naming the node, and its exit code (the nodes built so far are stopped).
+    naming the node, and its exit code (the nodes built so far are stopped). On the process's
+    own command line (``args`` None) DDS is bound to loopback unless the environment says
+    otherwise (:func:`~piezoarm_ros.ros.transports.loopback_by_default`).
     """
     follow_launcher()
+    try:
+        if args is None:
+            loopback_by_default()
+    except PiezoarmError as exc:  # the profile cannot be written in the lock directory
+        rclpy.logging.get_logger(name).fatal(str(exc))
+        return exc.exit_code
     context = Context()
     rclpy.init(args=args if args is not None else [sys.argv[0]], context=context,
                signal_handler_options=SignalHandlerOptions.NO)

@@ -34,6 +34,7 @@ from .rclpy_private import RCLError
 from .libc import follow_launcher, normal_scheduling, set_fifo_priority, set_other_threads_fifo
 from .params import declare_params
 from .stop import StopRequest, stop_signals
+from .transports import loopback_by_default
 
 PUBLISH_GIVE_UP_S = 60.0
 """How long a node retries a publish blocked by a reader that stopped acknowledging (s)."""
@@ -264,8 +265,18 @@ def run_node(name: str, factory: Callable[[Context], PiezoNode], args: list[str]
     configuration, a failed design) is logged as one FATAL line and gives its exit code (2 for
     a bad configuration); the node's :meth:`PiezoNode.finish` code otherwise; 0 after a
     requested stop.
+
+    Run on the process's own command line (``args`` None: a console script, ``ros2 run``,
+    ``python -m``), the node binds DDS to loopback only unless its environment says otherwise
+    (:func:`~piezoarm_ros.ros.transports.loopback_by_default`).
     """
     follow_launcher()
+    try:
+        if args is None:
+            loopback_by_default()
+    except ConfigError as exc:  # the profile cannot be written in the lock directory
+        rclpy.logging.get_logger(name).fatal(str(exc))
+        return exc.exit_code
     context = Context()
     # rcl logs its own error lines about a bad command line before raising: keep them quiet so
     # that the user gets the one FATAL line below

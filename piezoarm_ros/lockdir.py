@@ -16,8 +16,8 @@ import stat
 import tempfile
 from pathlib import Path
 
-from ..errors import ConfigError
-from ..nofollow import open_regular
+from .errors import ConfigError
+from .nofollow import open_regular
 
 SUBDIR = "piezoarm_ros"
 
