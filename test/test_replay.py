@@ -236,7 +236,18 @@ def test_rate_1_every_message_in_order_byte_identical_with_a_monotonic_clock(
     assert clock[-1] >= max(t for topic in classes for t, _ in expected[topic])
     assert len(clock) >= 0.5 * 100 * bag_span  # about 100 Hz over the bag (loose)
     assert clock[-1] <= end
-    assert 0.8 * bag_span <= elapsed_of(out) <= bag_span + 1.0
+    # the bag spans the simulated duration, STEPS * dt of the configuration (read by rosbags, not by
+    # this package), and a replay at rate 1 takes that long: a bag on the recorder's wall clock
+    # (a lockstep run is several times faster than real time) would span and take less
+    import yaml
+    from rosbags.rosbag2 import Reader
+
+    dt_ns = round(yaml.safe_load(TESTBED.read_text())["simulation"]["dt_s"] * 1e9)
+    steps = round(DURATION * 1e9 / dt_ns)
+    with Reader(recorded) as bag:
+        times = [t for _c, t, _raw in bag.messages()]
+    assert (min(times), max(times)) == (0, steps * dt_ns)
+    assert 0.8 * DURATION <= elapsed_of(out) <= DURATION + 1.0
 
 
 def test_rate_10_takes_about_a_tenth(recorded: Path, ros_env: dict[str, str], ros_context: Any) -> None:
