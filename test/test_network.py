@@ -36,7 +36,8 @@ def udp_bound_addresses(pid: int, prefix: tuple[str, ...] = ()) -> set[str]:
     return {line.split()[3].rsplit(":", 1)[0] for line in out.splitlines() if f"pid={pid}," in line}
 
 
-def settled_udp_addresses(proc: subprocess.Popen[bytes], prefix: tuple[str, ...] = (), timeout: float = 60.0) -> set[str]:
+def settled_udp_addresses(proc: subprocess.Popen[bytes], prefix: tuple[str, ...] = (),
+                          timeout: float = 60.0) -> set[str]:
     """The UDP addresses ``proc`` has bound once its DDS participant is up (its first sockets, then
     1 s of discovery, the transports all open by then)."""
     deadline = time.monotonic() + timeout
