@@ -162,3 +162,26 @@ def test_plot_animate_writes_one_frame_per_thirtieth_of_simulated_time(twins: li
     if not animation.writers.is_available("ffmpeg"):
         with pytest.raises(ConfigError, match="no ffmpeg writer"):
             animate_run(twins[0].out, cfg, tmp_path / "arm.mp4")
+
+
+def test_piezoarm_plot_animate_writes_the_gif_from_the_command_line(twins: list[SimResult], tmp_path: Path) -> None:
+    """``piezoarm plot BAG --animate out.gif`` as a user types it: exit 0, one line naming the file
+    and its frames, a GIF of that many frames (read by Pillow); two bags are refused in one line."""
+    import subprocess
+    import sys
+
+    from PIL import Image
+    from conftest import REPO
+
+    out = tmp_path / "arm.gif"
+    cmd = [sys.executable, "-m", "piezoarm_ros.cli", "plot", str(twins[0].out), "--animate", str(out)]
+    res = subprocess.run(cmd, cwd=REPO, capture_output=True, text=True, timeout=300, stdin=subprocess.DEVNULL)
+    frames = len(range(0, STEPS + 1, 33))  # 30 per simulated second at dt 1 ms
+    assert res.returncode == 0, res.stderr
+    assert res.stdout.strip() == f"animation written to {out} ({frames} frames at 30 fps, deflection x10)"
+    with Image.open(out) as im:
+        assert im.format == "GIF" and im.n_frames == frames
+    res = subprocess.run([*cmd[:-2], str(twins[1].out), "--animate", str(tmp_path / "two.gif")], cwd=REPO,
+                         capture_output=True, text=True, timeout=120, stdin=subprocess.DEVNULL)
+    assert (res.returncode, res.stderr.strip()) == (2, "piezoarm plot: error: --animate: give one bag")
+    assert not (tmp_path / "two.gif").exists()
