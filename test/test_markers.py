@@ -84,3 +84,45 @@ def test_foxglove_layout_shows_the_markers_and_plots_recorded_topics() -> None:
 
     walk(layout["layout"])
     assert ids == set(panels)
+
+
+def test_every_topic_of_the_foxglove_layout_is_in_a_recorded_hybrid_bag(tmp_path) -> None:
+    """The layout's 3D topics and plotted fields exist in a bag of the hybrid configuration
+    (patches and motors), read with rosbags: each topic recorded, each ``.data[i]`` within the
+    recorded array, the markers not empty."""
+    import re
+
+    from rosbags.rosbag2 import Reader
+    from rosbags.typesys import Stores, get_typestore
+
+    from piezoarm_ros.launch.sim import run_sim
+
+    layout = json.loads((REPO / "docs" / "foxglove_layout.json").read_text())
+    panels = layout["configById"]
+    indices: dict[str, set[int]] = {}
+    for key, panel in panels.items():
+        if key.startswith("3D!"):
+            for topic in panel["topics"]:
+                indices.setdefault(topic, set())
+        elif key.startswith("Plot!"):
+            for path in panel["paths"]:
+                match = re.fullmatch(r"(/[^.\[]+)\.data\[(\d+)\]", path["value"])
+                assert match, f"{key}: a plot path this test does not read: {path['value']!r}"
+                indices.setdefault(match[1], set()).add(int(match[2]))
+    assert len(indices) >= 4
+    run = run_sim(REPO / "config" / "testbed_hybrid.yaml", tmp_path / "hybrid", duration_s=0.1, log=None,
+                  timeout_s=150)
+    store = get_typestore(Stores.ROS2_JAZZY)
+    first: dict[str, object] = {}
+    with Reader(run.out) as reader:
+        missing = set(indices) - {c.topic for c in reader.connections}
+        assert not missing, f"layout topics not in the bag: {sorted(missing)}"
+        for conn, _t, raw in reader.messages([c for c in reader.connections if c.topic in indices]):
+            first.setdefault(conn.topic, store.deserialize_cdr(raw, conn.msgtype))
+    assert set(first) == set(indices), "a layout topic was recorded without messages"
+    for topic, wanted in indices.items():
+        msg = first[topic]
+        if topic.endswith("/arm_markers"):
+            assert msg.markers and all(m.header.frame_id == "world" for m in msg.markers)
+        else:
+            assert max(wanted) < len(msg.data), (topic, sorted(wanted), len(msg.data))
