@@ -101,10 +101,20 @@ def test_metadata_says_the_clock_and_keeps_discovered_qos(twins: list[SimResult]
     assert meta["custom_data"]["piezoarm.clock"] == "simulation"
     assert meta["starting_time"]["nanoseconds_since_epoch"] == 0
     assert meta["duration"]["nanoseconds"] == STEPS * DT_NS
+    # rosbag2 stores one offered profile per discovered publisher: /diagnostics has the plant's
+    # and the controller's, every other topic one publisher
+    publishers = {"/diagnostics": 2}
     for entry in meta["topics_with_message_count"]:
-        (qos,) = entry["topic_metadata"]["offered_qos_profiles"]
-        # another process's publisher as DDS discovery reports it (rosbag2 stores it so)
-        assert (qos["history"], qos["depth"]) == ("unknown", 0), entry["topic_metadata"]["name"]
+        name, profiles = entry["topic_metadata"]["name"], entry["topic_metadata"]["offered_qos_profiles"]
+        assert len(profiles) == publishers.get(name, 1), name
+        for qos in profiles:  # another participant's publisher as DDS discovery reports it (rosbag2 stores it so)
+            assert (qos["history"], qos["depth"]) == ("unknown", 0), name
+    from rosbags.rosbag2 import Reader
+
+    with Reader(twins[0].out) as reader:  # an independent reader takes the lists too
+        read = {c.topic: len(c.ext.offered_qos_profiles) for c in reader.connections}
+    assert read == {e["topic_metadata"]["name"]: publishers.get(e["topic_metadata"]["name"], 1)
+                    for e in meta["topics_with_message_count"]}
 
 
 def test_markers_draw_the_tip_where_tip_state_is(twins: list[SimResult]) -> None:
@@ -152,3 +162,26 @@ def test_plot_animate_writes_one_frame_per_thirtieth_of_simulated_time(twins: li
     if not animation.writers.is_available("ffmpeg"):
         with pytest.raises(ConfigError, match="no ffmpeg writer"):
             animate_run(twins[0].out, cfg, tmp_path / "arm.mp4")
+
+
+def test_piezoarm_plot_animate_writes_the_gif_from_the_command_line(twins: list[SimResult], tmp_path: Path) -> None:
+    """``piezoarm plot BAG --animate out.gif`` as a user types it: exit 0, one line naming the file
+    and its frames, a GIF of that many frames (read by Pillow); two bags are refused in one line."""
+    import subprocess
+    import sys
+
+    from PIL import Image
+    from conftest import REPO
+
+    out = tmp_path / "arm.gif"
+    cmd = [sys.executable, "-m", "piezoarm_ros.cli", "plot", str(twins[0].out), "--animate", str(out)]
+    res = subprocess.run(cmd, cwd=REPO, capture_output=True, text=True, timeout=300, stdin=subprocess.DEVNULL)
+    frames = len(range(0, STEPS + 1, 33))  # 30 per simulated second at dt 1 ms
+    assert res.returncode == 0, res.stderr
+    assert res.stdout.strip() == f"animation written to {out} ({frames} frames at 30 fps, deflection x10)"
+    with Image.open(out) as im:
+        assert im.format == "GIF" and im.n_frames == frames
+    res = subprocess.run([*cmd[:-2], str(twins[1].out), "--animate", str(tmp_path / "two.gif")], cwd=REPO,
+                         capture_output=True, text=True, timeout=120, stdin=subprocess.DEVNULL)
+    assert (res.returncode, res.stderr.strip()) == (2, "piezoarm plot: error: --animate: give one bag")
+    assert not (tmp_path / "two.gif").exists()
