@@ -39,10 +39,8 @@ from rclpy.signals import SignalHandlerOptions
 
 from ..errors import PiezoarmError
 from .rclpy_private import RCLError, HandleWait
-from .libc import follow_launcher
-from .spin import HOUSEKEEPING_S, PiezoNode, make_executor, ros_arguments_error
+from .spin import HOUSEKEEPING_S, PiezoNode, make_executor, process_start, ros_arguments_error
 from .stop import StopRequest, stop_signals
-from .transports import loopback_by_default
 
 NodeFactory = Callable[[Context], PiezoNode]
 
@@ -163,13 +161,9 @@ def run_composed(name: str, factories: Sequence[tuple[str, NodeFactory]], args: 
     own command line (``args`` None) DDS is bound to loopback unless the environment says
     otherwise (:func:`~piezoarm_ros.ros.transports.loopback_by_default`).
     """
-    follow_launcher()
-    try:
-        if args is None:
-            loopback_by_default()
-    except PiezoarmError as exc:  # the profile cannot be written in the lock directory
-        rclpy.logging.get_logger(name).fatal(str(exc))
-        return exc.exit_code
+    refused = process_start(name, args)
+    if refused is not None:
+        return refused
     context = Context()
     rclpy.init(args=args if args is not None else [sys.argv[0]], context=context,
                signal_handler_options=SignalHandlerOptions.NO)

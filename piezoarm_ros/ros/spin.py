@@ -258,6 +258,21 @@ def ros_arguments_error(exc: BaseException) -> ConfigError:
     return ConfigError(f"bad ROS arguments: {text.removeprefix('failed to initialize rcl: ')}")
 
 
+def process_start(name: str, args: list[str] | None) -> int | None:
+    """What every node process does before ``rclpy.init``: follow the launcher (SIGTERM when it
+    dies) and, on its own command line (``args`` None), bind DDS to loopback unless the
+    environment says otherwise (:func:`~piezoarm_ros.ros.transports.loopback_by_default`).
+    None, or the exit code after one FATAL line when the profile cannot be written."""
+    follow_launcher()
+    try:
+        if args is None:
+            loopback_by_default()
+    except PiezoarmError as exc:  # the profile cannot be written in the lock directory
+        rclpy.logging.get_logger(name).fatal(str(exc))
+        return exc.exit_code
+    return None
+
+
 def run_node(name: str, factory: Callable[[Context], PiezoNode], args: list[str] | None = None) -> int:
     """The ``main()`` of a node: init, build, spin, stop on SIGINT/SIGTERM, clean up.
 
@@ -270,13 +285,9 @@ def run_node(name: str, factory: Callable[[Context], PiezoNode], args: list[str]
     ``python -m``), the node binds DDS to loopback only unless its environment says otherwise
     (:func:`~piezoarm_ros.ros.transports.loopback_by_default`).
     """
-    follow_launcher()
-    try:
-        if args is None:
-            loopback_by_default()
-    except ConfigError as exc:  # the profile cannot be written in the lock directory
-        rclpy.logging.get_logger(name).fatal(str(exc))
-        return exc.exit_code
+    refused = process_start(name, args)
+    if refused is not None:
+        return refused
     context = Context()
     # rcl logs its own error lines about a bad command line before raising: keep them quiet so
     # that the user gets the one FATAL line below
