@@ -88,6 +88,9 @@ def test_forged_step_tags_change_nothing_and_are_counted(piezoarm_cli: Any, piez
     clean = piezoarm_cli("sim", "--config", str(TESTBED), "--duration", DURATION, "--quiet",
                          "--out", str(tmp_path / "clean"))
     assert clean.returncode == 0, clean.stderr
+    # the paper's zig-zag start (0.30 rad chord rotation) is said once, with the results
+    said = [line for line in clean.stdout.splitlines() if "beyond linear theory" in line]
+    assert len(said) == 1 and said[0].startswith("warning: initial state") and "0.298 rad" in said[0], clean.stdout
 
     attacked = tmp_path / "attacked"
     run = piezoarm_background("sim", "--config", str(TESTBED), "--duration", DURATION, "--quiet",

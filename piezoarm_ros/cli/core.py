@@ -120,8 +120,7 @@ def truncation_text(model: Model, modes: int | None = None) -> str:
 
 def cmd_simulate(args: argparse.Namespace) -> int:
     model = build_model(load_config(args.config))
-    if (beyond := linearity_warning(model.arm, model.arm.initial_state())) is not None:
-        print(beyond, file=sys.stderr)
+    beyond = linearity_warning(model.arm, model.arm.initial_state())  # said with the results, not before a refusal
     unc = simulate_sampled(model, None, duration=args.duration)
     runs = [summarize(unc)]
     if args.continuous:
@@ -148,6 +147,8 @@ def cmd_simulate(args: argparse.Namespace) -> int:
                                             list(zip(lqg.design_model.frequencies_hz, err))[:6])]
     if args.continuous:
         runs.append(summarize(simulate_continuous(model, design, duration=args.duration)))
+    if beyond is not None:
+        print(beyond, file=sys.stderr)
     if args.json:
         print(json.dumps([s.as_dict() for s in runs], indent=2))
         return 0

@@ -161,8 +161,7 @@ def run_sim(
         raise ConfigError(f"--mode: {mode!r} is not allowed (allowed: lockstep, realtime)")
     cfg = load_config(config)
     model = build_model(cfg)
-    if log is not None and (beyond := linearity_warning(model.arm, model.arm.initial_state())) is not None:
-        print(f"[launch] {beyond}", file=log, flush=True)
+    beyond = linearity_warning(model.arm, model.arm.initial_state())  # said with the results, not before a refusal
     if control and check_design:
         regulator = design_lqr(model)
         if cfg.controller.feedback == "estimate":
@@ -209,7 +208,7 @@ def run_sim(
                 raise with_bag_state(failure, out_dir, claim) from None
             wall = time.monotonic() - t0
             _write_run_json(out_dir, Path(node_params["plant"]["run_report"]), wall, log)
-        return sim_result(out_dir, cfg, control, baseline, domain, codes, wall)
+        return sim_result(out_dir, cfg, control, baseline, domain, codes, wall, beyond)
     # SIGINT and SIGTERM to the launcher raise KeyboardInterrupt: it owns its children and must stop them
     # (deferred while a child is being started and while the children are stopped: see launch/interrupts.py)
     stop = StopRequest(interrupt=True)
@@ -249,7 +248,7 @@ def run_sim(
             raise with_bag_state(failure, out_dir, claim)
         wall = time.monotonic() - t0
         _write_run_json(out_dir, Path(node_params["plant"]["run_report"]), wall, log)
-    return sim_result(out_dir, cfg, control, baseline, lease.domain_id, codes, wall)
+    return sim_result(out_dir, cfg, control, baseline, lease.domain_id, codes, wall, beyond)
 
 
 def composes(mode: str, network: Network = LOOPBACK, remote_controller: bool = False,
@@ -267,18 +266,19 @@ def _on_this_host(network: Network, remote_controller: bool, placement: Mapping[
 
 
 def sim_result(out_dir: Path, cfg: Config, control: bool, baseline: str | os.PathLike[str] | None,
-               domain_id: int, codes: dict[str, int], wall: float) -> SimResult:
-    """The :class:`SimResult` of a finished run: the counts and the summary read back from the bag."""
+               domain_id: int, codes: dict[str, int], wall: float, warning: str | None = None) -> SimResult:
+    """The :class:`SimResult` of a finished run: the counts and the summary read back from the bag;
+    ``warning`` (the initial state beyond linear theory) ends its table."""
     with BagReader(out_dir) as reader:
         counts = {t: i.message_count for t, i in reader.topics.items()}
     missing = [t for t in (TIP_TOPIC, VOLTAGE_TOPIC) if not any(name.endswith("/" + t) for name in counts)]
     if missing:  # the recorder recorded only some topics (its `topics` parameter): a bag, no summary
         note = (f"no summary: the bag has no {' or '.join(missing)} (recorded: {', '.join(sorted(counts)) or 'nothing'}); "
                 f"`piezoarm report` needs {TIP_TOPIC} and {VOLTAGE_TOPIC}")
-        return SimResult(out_dir, domain_id, codes, counts, None, None, wall, note)
+        return SimResult(out_dir, domain_id, codes, counts, None, None, wall, note + (f"\n{warning}" if warning else ""))
     summary = bag_summary(out_dir, "controlled" if control else "uncontrolled", cfg)
     base = bag_summary(baseline, f"baseline {Path(baseline).name}"[:22], cfg) if baseline is not None else None
-    table = summary_table([base, summary] if base else [summary], baseline=base)
+    table = summary_table([base, summary] if base else [summary], baseline=base) + (f"\n{warning}" if warning else "")
     return SimResult(out_dir, domain_id, codes, counts, summary, base, wall, table)
 
 

@@ -86,7 +86,7 @@ class Plant(PlantDiagnostics, PiezoNode):
         self.commands = self.streams.voltages.gate
         self._ubuf = self.streams.u
         self.step = PlantStep(model, self.dt, self._ubuf, with_torques=self.streams.with_torques,
-                              warn=self.get_logger().warning, info=self.get_logger().info)
+                              info=self.get_logger().info)
         self.x, self.modal = self.step.x, self.step.modal  # X_k, stepped in place
         n, m = model.n_states, model.n_patches
         self.k = 0
@@ -217,6 +217,8 @@ class Plant(PlantDiagnostics, PiezoNode):
         self._run_started = time.perf_counter()
         self.streams.start(time.monotonic())
         self.get_logger().info(PLANT_RUNNING)
+        if self.step.beyond_linear is not None:
+            self.get_logger().warning(self.step.beyond_linear)
         announce_ready()
         if self.params.mode == "lockstep":
             self._publish_step()

@@ -21,11 +21,12 @@ from ..ros.wire import aligned, aligned_empty
 class PlantStep:
     """The state ``x`` of the testbed, stepped in place by :meth:`advance` with the command
     buffer ``u`` (``[e (V); τ_s, τ_e (N·m)]`` when ``with_torques``); :meth:`outputs` gives the
-    tip and the joints. ``warn``/``info``: where the linear-theory warning and the modal plant's
-    line go."""
+    tip and the joints. ``info``: where the modal plant's line goes; :attr:`beyond_linear`: the
+    linear-theory warning of the initial state (None: within it), for the node to say when the
+    run starts."""
 
     def __init__(self, model: Model, dt: float, u: np.ndarray, *, with_torques: bool,
-                 warn: Callable[[str], None], info: Callable[[str], None]) -> None:
+                 info: Callable[[str], None]) -> None:
         self.u = u
         self.modal = ModalPlant.configured(model, dt, with_torques=with_torques)
         """``plant.model: modal``: the retained modes stepped; None: Φ, Γ0."""
@@ -37,8 +38,7 @@ class PlantStep:
         self._c_tip, self._c_j = aligned(c_tip), aligned(c_j)
         n = model.n_states
         self.x = aligned(model.arm.initial_state())
-        if (beyond := linearity_warning(model.arm, self.x)) is not None:
-            warn(beyond)
+        self.beyond_linear = linearity_warning(model.arm, self.x)
         if self.modal is not None:
             self.modal.initial_from_physical(self.x)
             self.modal.state(out=self.x)
