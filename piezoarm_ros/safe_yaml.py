@@ -128,6 +128,9 @@ def _prescan(text: str, max_depth: int, max_aliases: int) -> None:
                 if not max_aliases:
                     raise ConfigError(f"alias *{event.anchor}{_line(event)}: anchors and aliases are not allowed")
                 raise ConfigError(f"more than {max_aliases} aliases{_line(event)} (allowed: at most {max_aliases})")
+            if any(anchor == event.anchor for anchor, _ in open_sizes):  # inside its own anchor: a cycle
+                raise ConfigError(f"alias *{event.anchor}{_line(event)} refers to a value that contains it "
+                                  "(allowed: aliases of finished values; a recursive value has no end)")
             add(anchored.get(event.anchor, 1))
 
 

@@ -104,6 +104,28 @@ def test_few_aliases_that_multiply_are_refused_by_expanded_size():
         load_yaml_text("\n".join(lines))
 
 
+@pytest.mark.parametrize("text", ["a: &x [1, *x]", "simulation: &s\n  inner: *s\n", "&r {k: [*r]}"])
+def test_a_recursive_alias_is_refused(text):
+    """PyYAML builds a value that contains itself (``&x [*x]``); anything that walks it (JSON,
+    the node parameter quoting) recurses without end. Refused at the alias, with its line."""
+    assert yaml.safe_load(text) is not None  # PyYAML itself accepts it
+    with pytest.raises(ConfigError) as err:
+        load_yaml_text(text)
+    assert "refers to a value that contains it" in one_line(err.value)
+
+
+def test_a_recursive_param_on_the_command_line_is_one_line_exit_2(tmp_path):
+    """``piezoarm sim --param`` values go through the same bounded reader: a recursive value gave a
+    RecursionError traceback, a duplicate key was last-wins."""
+    for value, says in (("&a [*a]", "refers to a value that contains it"), ("{a: 1, a: 2}", "duplicate key")):
+        r = subprocess.run([sys.executable, "-m", "piezoarm_ros.cli", "sim", "--config", str(ROOT / "config" / "testbed.yaml"),
+                            "--duration", "0.01", "--param", f"plant.x={value}", "--out", str(tmp_path / "out")],
+                           capture_output=True, text=True, timeout=120, cwd=ROOT)
+        lines = [line for line in r.stderr.splitlines() if line.strip()]
+        assert r.returncode == 2 and len(lines) == 1 and says in lines[0] and "--param" in lines[0], r.stderr
+        assert not (tmp_path / "out").exists()
+
+
 def test_deep_nesting_is_refused_without_recursion_error():
     text = "a: " + "[" * 1000 + "]" * 1000
     with pytest.raises(ConfigError) as err:

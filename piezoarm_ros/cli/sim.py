@@ -8,9 +8,8 @@ import argparse
 import sys
 from typing import Any
 
-import yaml
-
 from ..errors import ConfigError
+from ..safe_yaml import excerpt, load_yaml_text
 from ..launch.network import PEERS_HELP, RANGES, Network, peer_addresses
 from ..launch.sim import run_sim
 
@@ -54,7 +53,10 @@ def _parse_params(items: list[str]) -> dict[str, dict[str, Any]]:
         node, dot, name = key.partition(".")
         if not sep or not dot or not name:
             raise ConfigError(f"--param: {item!r} is not allowed (allowed: NODE.NAME=VALUE)")
-        out.setdefault(node, {})[name] = yaml.safe_load(value)
+        try:  # bounded, as every YAML the package reads (duplicate keys, aliases, depth, size)
+            out.setdefault(node, {})[name] = load_yaml_text(value, max_depth=2)
+        except ConfigError as exc:
+            raise ConfigError(f"--param {excerpt(item)}: {exc}") from None
     return out
 
 def cmd_sim(args: argparse.Namespace) -> int:
