@@ -128,6 +128,7 @@ def demo_one(config: str, out: Path, duration: float | None, via: str) -> tuple[
     head = [f"== {config}: {how}; {runs['hybrid'].t[-1]:g} s from {cfg.simulation.initial_deformation} "
             f"{list(cfg.simulation.tip_displacement_m)} m; first modes {', '.join(f'{x:.4g}' for x in f[:4])} Hz",
             *lines,
+            *([f"   {beyond}"] if (beyond := linearity_warning(model.arm, model.arm.initial_state())) else []),
             "   " + "; ".join(f"{name} {walls[name]:.1f} s wall" for name in walls),
             metrics_table([(name, entries[name]) for name in runs])]
     if err is not None:
