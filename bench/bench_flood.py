@@ -3,9 +3,14 @@
 under 20 Hz commands of 1e6 doubles (8 MB), measured in the same run, interleaved ``--repeat``
 times; each loaded run's ratio to the unloaded run of its repetition, for each plant
 ``realtime_priority`` given (``--priorities 50,0``: the loop thread under SCHED_FIFO at 50, the
-default, and under normal scheduling).
+default, and under normal scheduling) and each input path given (``--paths private,private-rclpy-take``:
+the nodes' take through rcl into a reused buffer, the default, against rclpy's take).
 
-Run: ``python bench/bench_flood.py [--seconds 4] [--repeat 2] [--priorities 50,0] [--write bench/RESULTS_flood.md]``.
+Run: ``python bench/bench_flood.py [--seconds 4] [--repeat 2] [--priorities 50,0] [--paths private]
+[--bags DIR] [--settle 15] [--write FILE]`` (``--bags /dev/shm``: the bags in memory, so that a
+run's disk writeback does not fall into the next one). ``--settle`` s pass idle before every
+run: a run started right after an 8 MB run had a 40 ms stall, one started 15 s later none
+(``RESULTS_flood.md``, session 8).
 
 The flooder is a node in this process on the run's domain (read from the plant's environment),
 publishing on ``/piezoarm/piezo_voltages`` from the moment the plant exists. The numbers are the
@@ -36,6 +41,7 @@ from std_msgs.msg import Float64MultiArray, MultiArrayDimension  # noqa: E402
 from piezoarm_ros.bag import BagReader  # noqa: E402
 from piezoarm_ros.launch.process import launched_nodes  # noqa: E402
 from piezoarm_ros.launch.sim import run_sim  # noqa: E402
+from piezoarm_ros.ros.inputs import INPUT_PATH_ENV  # noqa: E402
 from piezoarm_ros.ros.qos import stream_qos  # noqa: E402
 
 CONFIG = REPO / "config" / "testbed.yaml"
@@ -89,9 +95,11 @@ def _plant_final(bag: Path) -> dict[str, str]:
     return last
 
 
-def one_run(load: tuple[float, int] | None, seconds: float, out: Path, priority: int) -> dict[str, float]:
+def one_run(load: tuple[float, int] | None, seconds: float, out: Path, priority: int,
+            path: str = "private") -> dict[str, float]:
     stop, sent = threading.Event(), [0]
     thread = None
+    os.environ[INPUT_PATH_ENV] = path  # the node processes inherit it
     if load is not None:
         thread = threading.Thread(target=_flooder, args=(*load, stop, sent), daemon=True)
         thread.start()
@@ -115,40 +123,54 @@ def main() -> int:
     ap.add_argument("--repeat", type=int, default=2)
     ap.add_argument("--priorities", default="50,0",
                     help="plant realtime_priority values, comma-separated (0: normal scheduling)")
+    ap.add_argument("--paths", default="private",
+                    help=f"input paths ({INPUT_PATH_ENV}), comma-separated: private, private-rclpy-take, public")
+    ap.add_argument("--bags", type=Path, default=None, help="directory for the runs' bags (default: the system's temp)")
+    ap.add_argument("--settle", type=float, default=15.0, help="idle seconds before every run")
     ap.add_argument("--write", type=Path)
     args = ap.parse_args()
     priorities = [int(p) for p in args.priorities.split(",")]
+    paths = args.paths.split(",")
     load_avg = " ".join(f"{v:.2f}" for v in os.getloadavg())
-    results: dict[tuple[int, str], list[dict[str, float]]] = {(p, name): [] for p in priorities for name in LOADS}
-    with tempfile.TemporaryDirectory(prefix="bench-flood-") as tmp:
+    variants = [(prio, path) for path in paths for prio in priorities]
+    results: dict[tuple[int, str, str], list[dict[str, float]]] = {(*v, name): [] for v in variants for name in LOADS}
+    with tempfile.TemporaryDirectory(prefix="bench-flood-", dir=args.bags) as tmp:
         for rep in range(args.repeat):
-            for prio in priorities:
+            for prio, path in variants:
                 for i, (name, load) in enumerate(LOADS.items()):
-                    results[prio, name].append(one_run(load, args.seconds, Path(tmp) / f"r{rep}_{prio}_{i}", prio))
-                    print(prio, name, results[prio, name][-1], flush=True)
+                    out = Path(tmp) / f"r{rep}_{prio}_{path}_{i}"
+                    time.sleep(args.settle)
+                    results[prio, path, name].append(one_run(load, args.seconds, out, prio, path))
+                    print(prio, path, name, results[prio, path, name][-1], flush=True)
+                    for f in out.glob("*.mcap"):  # the numbers are read: the 8 MB runs' bags need not stay
+                        f.unlink()
     lines = [f"# The realtime loop under hostile input (`bench/bench_flood.py`)", "",
              f"Machine: {os.cpu_count()} cores, {platform.processor() or platform.machine()}, host {platform.node()}; "
              f"Python {platform.python_version()}; load average at start {load_avg} (other jobs shared the machine).",
-             f"Realtime `piezoarm sim` at 1 kHz for {args.seconds:g} s, recording; {args.repeat} interleaved repetitions.", "",
-             "| plant `realtime_priority` | load | longest tick period, µs (each) | ratio to the unloaded run of the "
+             f"Realtime `piezoarm sim` at 1 kHz for {args.seconds:g} s, recording "
+             f"(bags in {args.bags or tempfile.gettempdir()}, {args.settle:g} s idle before each run); "
+             f"{args.repeat} interleaved repetitions.", "",
+             "| plant `realtime_priority` | input path | load | longest tick period, µs (each) | ratio to the unloaded run of the "
              "same priority and repetition (each) | p99 period, µs | ticks on time | sent / received / rejected / "
              "dropped (last repetition) |",
-             "|---|---|---|---|---|---|---|"]
-    for (prio, name), runs in results.items():
-        base = [r["period_max_us"] for r in results[prio, "unloaded"]]
+             "|---|---|---|---|---|---|---|---|"]
+    for (prio, path, name), runs in results.items():
+        base = [r["period_max_us"] for r in results[prio, path, "unloaded"]]
         ratios = [r["period_max_us"] / b for r, b in zip(runs, base)]
         last = runs[-1]
         each = ", ".join(f"{r['period_max_us']:.0f}" for r in runs)
-        lines.append(f"| {prio if prio else '0 (normal scheduling)'} | {name} | {each} | "
+        lines.append(f"| {prio if prio else '0 (normal scheduling)'} | {path} | {name} | {each} | "
                      f"**{max(ratios):.2f}** max ({', '.join(f'{x:.2f}' for x in ratios)}) | "
                      f"{statistics.median(r['period_p99_us'] for r in runs):.0f} | "
                      f"{statistics.median(r['on_time'] for r in runs):.3f} | "
                      f"{last['sent']:.0f} / {last['received']:.0f} / {last['rejected']:.0f} / {last['dropped']:.0f} |")
     lines += ["", "Target: the longest tick period under each load ≤ 2x the unloaded run's (issue 14.5). "
-              "`dropped`: commands the plant's depth-1 reader overwrote, from publication sequence gaps, "
-              "counted only while one publisher is matched (with the flooder matched too, not counted: see "
-              "`ros/inputs.py`). `received` < `sent`: the rest never reached the plant's best-effort reader "
-              "whole (8 MB samples are fragmented) or were overwritten while several publishers were matched."]
+              "`dropped`: commands that never reached the plant's callback, from the gaps in each "
+              "publisher's sequence numbers (overwritten in the depth-1 reader, or lost on the way: a "
+              "fragmented 8 MB sample not received whole); per publisher on `private`, on the other paths "
+              "only while one publisher is matched, so not with the flooder matched (see `ros/inputs.py`). "
+              "`received` + `dropped` < `sent`: the flooder's messages after its last one received "
+              "(no later one shows their gap), or gaps not countable."]
     text = "\n".join(lines) + "\n"
     print(text)
     if args.write:

@@ -37,7 +37,7 @@ def _array(n: int, label: str) -> bytes:
     return serialize_message(msg)
 
 
-@pytest.mark.parametrize("path", ["private", "public"])
+@pytest.mark.parametrize("path", ["private", "private-rclpy-take", "public"])
 def test_every_command_of_a_flood_is_counted(ros_context: Any, monkeypatch: pytest.MonkeyPatch, path: str) -> None:
     from diagnostic_msgs.msg import DiagnosticArray
     from rclpy.node import Node

@@ -96,7 +96,8 @@ class Controller(PiezoNode):
                          if feedback.estimate_topic is not None else None)
         self._sub = self.create_direct_subscription(
             Float64MultiArray, feedback.input_topic, self._on_state,
-            stream_qos(p.mode, depth=p.qos_depth, subscriber_newest=p.mode == "realtime"))
+            stream_qos(p.mode, depth=p.qos_depth, subscriber_newest=p.mode == "realtime"),
+            max_bytes=self._wire_state.max_bytes)
         self._pub_diag = self.create_publisher(DiagnosticArray, DIAGNOSTICS_TOPIC, DIAGNOSTICS_QOS)
         self._dt_ns = int(round(cfg.simulation.dt_s * 1e9))
         self._last_step = 0

@@ -114,7 +114,8 @@ class Plant(PlantDiagnostics, PiezoNode):
                                for t in p.recorded_topics)
         self._sub_cmd = self.create_direct_subscription(
             Float64MultiArray, VOLTAGE_TOPIC, self._on_voltages,
-            stream_qos(p.mode, depth=p.qos_depth, subscriber_newest=p.mode == "realtime"), with_info=True)
+            stream_qos(p.mode, depth=p.qos_depth, subscriber_newest=p.mode == "realtime"), with_info=True,
+            max_bytes=self.streams.voltages.wire.max_bytes)
         self._voltage_topic = self._sub_cmd.topic_name
         self.streams.voltages.senders = UntaggedSenders(self, self._voltage_topic, p.untagged_from,
                                                         self._sub_cmd.get_publisher_count)
@@ -123,7 +124,8 @@ class Plant(PlantDiagnostics, PiezoNode):
             ts = self.streams.torques
             self._sub_torque = self.create_direct_subscription(
                 Float64MultiArray, TORQUE_TOPIC, lambda data: self._on_command(data, ts),
-                stream_qos(p.mode, depth=p.qos_depth, subscriber_newest=p.mode == "realtime"))
+                stream_qos(p.mode, depth=p.qos_depth, subscriber_newest=p.mode == "realtime"),
+                max_bytes=ts.wire.max_bytes)
             ts.topic = self._sub_torque.topic_name
             ts.senders = UntaggedSenders(self, ts.topic, p.untagged_from, self._sub_torque.get_publisher_count)
             if p.mode == "realtime":

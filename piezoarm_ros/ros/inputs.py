@@ -19,11 +19,19 @@ passes :data:`TAKE_PER_PASS`), so a flood cannot keep the loop from its deadline
 reader dropped before they were taken (a KEEP_LAST history overwritten: rmw reports no
 lost-message event for that, Fast DDS's ``message_lost`` covers only samples never received)
 are counted from the gaps in rmw's ``publication_sequence_number``
-(:attr:`DirectSubscription.dropped`); that number is per publisher and rclpy's ``MessageInfo``
-carries no publisher GID, so gaps are counted only while exactly one publisher is matched
+(:attr:`DirectSubscription.dropped`); that number is per publisher, and where the message info
+carries no publisher GID (rclpy's ``MessageInfo``: the public path, ``private-rclpy-take``) gaps
+are counted only while exactly one publisher is matched
 (:attr:`DirectSubscription.dropped_exact` says whether that held for every message). A gap is
 seen when the next message of that publisher is taken: messages dropped after its last one
 are not counted.
+
+On the private path each message is taken by rcl's own serialized take into one reused buffer
+(:class:`~piezoarm_ros.ros.rclpy_private.SerializedTake`), so a message longer than the
+subscription's ``max_bytes`` is handed to the callback as :class:`Withheld` (its length only, never
+copied into Python) and, with rmw's publisher GID in the message info, publication sequence gaps
+are counted per publisher, however many are matched. ``private-rclpy-take`` is the same path with
+rclpy's take (for ``bench/bench_flood.py``'s comparison, and wherever rcl's take is not available).
 
 Either way the subscription is the node's (it shows in the graph and in ``ros2 node info``
 under the node, its topic resolved with the node's namespace and remappings), and ``callback``
@@ -42,11 +50,13 @@ from rclpy.node import Node
 from rclpy.qos import QoSProfile
 
 from ..errors import ConfigError
-from .rclpy_private import CHECKED_RCLPY, PRIVATE_AVAILABLE, RCLPY_VERSION, RCLError, HandleWait, subscription
+from .rclpy_private import (CHECKED_RCLPY, PRIVATE_AVAILABLE, RCL_TAKE_AVAILABLE, RCLPY_VERSION, HandleWait,
+                            RCLError, SerializedTake, subscription)
 
 INPUT_PATH_ENV = "PIEZOARM_INPUT_PATH"
-"""``private`` or ``public`` (default: ``private`` on a checked rclpy, else ``public``)."""
-INPUT_PATHS = ("private", "public")
+"""``private``, ``private-rclpy-take`` or ``public`` (default: ``private`` on a checked rclpy, else
+``public``)."""
+INPUT_PATHS = ("private", "private-rclpy-take", "public")
 TAKE_PER_PASS = 64
 """Messages the spin loop takes per input per pass, at most (then it checks its deadline)."""
 SEQUENCE_KEY = "publication_sequence_number"
@@ -61,18 +71,40 @@ def input_path() -> str:
         return "private" if PRIVATE_AVAILABLE else "public"
     if asked not in INPUT_PATHS:
         raise ConfigError(f"{INPUT_PATH_ENV}={asked!r} is not allowed (allowed: {', '.join(INPUT_PATHS)})")
-    if asked == "private" and not PRIVATE_AVAILABLE:
-        raise ConfigError(f"{INPUT_PATH_ENV}=private: not available with rclpy {RCLPY_VERSION} (checked on "
+    if asked != "public" and not PRIVATE_AVAILABLE:
+        raise ConfigError(f"{INPUT_PATH_ENV}={asked}: not available with rclpy {RCLPY_VERSION} (checked on "
                           f"{', '.join(v + 'x' for v in CHECKED_RCLPY)}; allowed here: public)")
     return asked
+
+
+class Withheld:
+    """A message longer than its subscription's ``max_bytes``, taken but not copied: ``len()`` is
+    its serialized length (what :func:`~piezoarm_ros.ros.wire.decode_checked` refuses it by)."""
+
+    __slots__ = ("length",)
+
+    def __init__(self, length: int) -> None:
+        self.length = length
+
+    def __len__(self) -> int:
+        return self.length
+
+
+GID_KEY = "publisher_gid"
+MAX_TRACKED_PUBLISHERS = 64
+"""Publishers whose sequence numbers a subscription follows at once (the oldest is forgotten)."""
 
 
 class DirectSubscription:
     """A raw subscription of a node that its spin loop takes from itself (see the module docstring)."""
 
     def __init__(self, node: Node, msg_type: type, topic: str, qos: QoSProfile,
-                 callback: Callable[..., None], *, with_info: bool = False, public: bool = False) -> None:
+                 callback: Callable[..., None], *, with_info: bool = False, public: bool = False,
+                 rcl_take: bool = True, max_bytes: int | None = None) -> None:
         self.msg_type = msg_type
+        self.max_bytes = max_bytes if max_bytes is not None else 1 << 62
+        """Longer messages reach the callback as :class:`Withheld` on the rcl take (the public path
+        and rclpy's take copy them whole: the callback checks the length itself)."""
         self.callback = callback
         self.with_info = with_info
         self.public = public
@@ -83,7 +115,9 @@ class DirectSubscription:
         self.dropped_exact = True
         """False once messages came while several publishers were matched (gaps not countable)."""
         self._last_seq: int | None = None
+        self._last_by_gid: dict[bytes, int] = {}
         self._publishers = 0
+        self._rcl: SerializedTake | None = None
         if public:
             self.handle = node.create_subscription(msg_type, topic, self._deliver_with_info, qos, raw=True)
             self.topic_name: str = self.handle.topic_name
@@ -91,10 +125,20 @@ class DirectSubscription:
             return
         self.handle = subscription(node, msg_type, topic, qos)
         self.topic_name = self.handle.get_topic_name()
+        self._rcl = SerializedTake(self.handle) if rcl_take and RCL_TAKE_AVAILABLE else None
 
     def _count_gap(self, info: Any) -> None:
         seq = info.get(SEQUENCE_KEY) if isinstance(info, dict) else None
         if not isinstance(seq, int) or seq <= 0 or seq >= 1 << 62:  # unsupported by the rmw
+            return
+        gid = info.get(GID_KEY)
+        if isinstance(gid, bytes) and any(gid):  # the rcl take: per publisher, exact
+            last = self._last_by_gid.pop(gid, None)
+            if last is not None and seq > last + 1:
+                self.dropped += seq - last - 1
+            self._last_by_gid[gid] = seq
+            if len(self._last_by_gid) > MAX_TRACKED_PUBLISHERS:
+                del self._last_by_gid[next(iter(self._last_by_gid))]
             return
         if self._publishers == 0:  # delivered before the first dispatch read the count
             self.refresh_publishers()
@@ -130,8 +174,13 @@ class DirectSubscription:
         callback; how many."""
         n = 0
         while n < limit:
-            with self.handle:
-                got = self.handle.take_message(self.msg_type, True)
+            if self._rcl is not None:
+                got = self._rcl.take(self.max_bytes)
+                if got is not None and isinstance(got[0], int):
+                    got = (Withheld(got[0]), got[1])
+            else:
+                with self.handle:
+                    got = self.handle.take_message(self.msg_type, True)
             if got is None:
                 break
             if n == 0:
@@ -149,6 +198,8 @@ class DirectSubscription:
         if self.public:
             self._node.destroy_subscription(self.handle)
         else:
+            if self._rcl is not None:
+                self._rcl.close()
             self.handle.destroy_when_not_in_use()
 
 
@@ -175,9 +226,10 @@ class DirectInputs:
         self._executor = executor
 
     def subscribe(self, node: Node, msg_type: type, topic: str, qos: QoSProfile, callback: Callable[..., None],
-                  *, with_info: bool = False) -> DirectSubscription:
+                  *, with_info: bool = False, max_bytes: int | None = None) -> DirectSubscription:
         sub = DirectSubscription(node, msg_type, topic, qos, callback, with_info=with_info,
-                                 public=self.path == "public")
+                                 public=self.path == "public", rcl_take=self.path == "private",
+                                 max_bytes=max_bytes)
         self._subs.append(sub)
         return sub
 
@@ -188,7 +240,7 @@ class DirectInputs:
         """Take and handle what has arrived on every input (at most ``limit`` messages per input
         on the private path, ``limit`` times the inputs in all on the public one); how many
         messages that was."""
-        if self.path == "private":
+        if self.path != "public":
             return sum(sub.dispatch(limit) for sub in self._subs)
         carried, self._carried = self._carried, 0
         if self._executor is None or not self._subs:

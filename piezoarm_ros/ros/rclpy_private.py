@@ -9,13 +9,18 @@ Three things use it, each only through this module and each with a public fallba
   executor) serves any other rclpy;
 - a log line handed to rcutils without rclpy's caller lookup (:func:`log_direct`); falls back
   to the logger's own call;
-- rcl's exception class (:data:`RCLError`).
+- rcl's exception class (:data:`RCLError`);
+- the address of an rcl subscription (``Subscription.pointer``), for :class:`SerializedTake`:
+  ``rcl_take_serialized_message`` (rcl's public C API) called through :mod:`ctypes` into one
+  reused buffer, so that a message's length is known before any Python object is made of it
+  and an oversized one costs no copy into Python; falls back to rclpy's own take.
 
 :data:`PRIVATE_AVAILABLE` is true only on the rclpy versions in :data:`CHECKED_RCLPY`, on which
 the test suite runs both paths.
 """
 from __future__ import annotations
 
+import ctypes
 import importlib.metadata
 from typing import Any
 
@@ -76,3 +81,115 @@ def log_direct(severity: Any, name: str, message: str, function: str, file: str)
     except (AttributeError, TypeError):  # another rclpy
         return False
     return True
+
+
+# ------------------------------------------------------------------ rcl's take through ctypes
+# The structs below are rcutils' and rmw's of Jazzy (rcutils/allocator.h, rcutils/types/uint8_array.h,
+# rmw/types.h with RMW_GID_STORAGE_SIZE 16); they are used only on the rclpy versions in CHECKED_RCLPY.
+
+
+class _Allocator(ctypes.Structure):
+    _fields_ = [("allocate", ctypes.c_void_p), ("deallocate", ctypes.c_void_p), ("reallocate", ctypes.c_void_p),
+                ("zero_allocate", ctypes.c_void_p), ("state", ctypes.c_void_p)]
+
+
+class _Uint8Array(ctypes.Structure):
+    _fields_ = [("buffer", ctypes.POINTER(ctypes.c_uint8)), ("buffer_length", ctypes.c_size_t),
+                ("buffer_capacity", ctypes.c_size_t), ("allocator", _Allocator)]
+
+
+class _ErrorString(ctypes.Structure):
+    _fields_ = [("text", ctypes.c_char * 1024)]  # RCUTILS_ERROR_MESSAGE_MAX_LENGTH
+
+
+class _MessageInfo(ctypes.Structure):
+    _fields_ = [("source_timestamp", ctypes.c_int64), ("received_timestamp", ctypes.c_int64),
+                ("publication_sequence_number", ctypes.c_uint64), ("reception_sequence_number", ctypes.c_uint64),
+                ("gid_implementation", ctypes.c_void_p), ("gid", ctypes.c_uint8 * 16),
+                ("from_intra_process", ctypes.c_bool)]
+
+
+_RCL_RET_OK = 0
+_RCL_RET_SUBSCRIPTION_TAKE_FAILED = 401
+
+
+def _load_rcl() -> Any:
+    if not PRIVATE_AVAILABLE:
+        return None
+    try:  # rclpy's extension has loaded both: dlopen finds them by soname
+        rcl, rcutils = ctypes.CDLL("librcl.so"), ctypes.CDLL("librcutils.so")
+        take = rcl.rcl_take_serialized_message
+        take.argtypes = [ctypes.c_void_p, ctypes.POINTER(_Uint8Array), ctypes.POINTER(_MessageInfo), ctypes.c_void_p]
+        take.restype = ctypes.c_int
+        rcutils.rcutils_get_default_allocator.restype = _Allocator
+        rcutils.rcutils_uint8_array_init.argtypes = [ctypes.POINTER(_Uint8Array), ctypes.c_size_t,
+                                                     ctypes.POINTER(_Allocator)]
+        rcutils.rcutils_uint8_array_init.restype = ctypes.c_int
+        rcutils.rcutils_uint8_array_fini.argtypes = [ctypes.POINTER(_Uint8Array)]
+        rcutils.rcutils_uint8_array_fini.restype = ctypes.c_int
+        rcutils.rcutils_get_error_string.restype = _ErrorString
+        return take, rcutils
+    except (OSError, AttributeError):  # pragma: no cover -- another layout of the libraries
+        return None
+
+
+_RCL = _load_rcl()
+RCL_TAKE_AVAILABLE = _RCL is not None
+""":class:`SerializedTake` can be made (librcl and librcutils found, rclpy checked)."""
+
+
+class SerializedTake:
+    """``rcl_take_serialized_message`` on the rcl subscription ``handle`` (a private-path
+    :func:`subscription`) into one buffer reused for every take: the CDR bytes and rmw's message
+    info (``source_timestamp``, ``received_timestamp``, ``publication_sequence_number``,
+    ``reception_sequence_number``, ``publisher_gid``), as rclpy's raw take gives them, or only
+    the length of a message longer than the caller allows.
+
+    Why: rclpy's raw take makes a fresh serialized buffer and then a Python ``bytes`` copy of it
+    for every message, so a 1e6-double command costs the taking thread two 8 MB allocations and
+    copies before its length can be looked at (``bench/RESULTS_flood.md``). Here the middleware's
+    copy goes into the reused buffer and Python copies only what is accepted; ctypes releases
+    the GIL during the call."""
+
+    def __init__(self, handle: Any, capacity: int = 64 * 1024) -> None:
+        if _RCL is None:
+            raise RuntimeError("rcl's serialized take is not available here")
+        self._take, self._rcutils = _RCL
+        self._handle = handle
+        self._buffer = _Uint8Array()
+        self._info = _MessageInfo()
+        allocator = self._rcutils.rcutils_get_default_allocator()
+        if self._rcutils.rcutils_uint8_array_init(ctypes.byref(self._buffer), capacity, ctypes.byref(allocator)):
+            raise MemoryError(f"rcutils_uint8_array_init({capacity}) failed")
+        self._open = True
+
+    def take(self, max_bytes: int) -> tuple[bytes | int, dict[str, Any]] | None:
+        """The next message as ``(CDR bytes, info)``, ``(its length in bytes, info)`` if it is
+        longer than ``max_bytes`` (not copied), or None if none is waiting. Raises
+        :data:`RCLError` if rcl fails otherwise."""
+        with self._handle:
+            ret = self._take(self._handle.pointer, ctypes.byref(self._buffer), ctypes.byref(self._info), None)
+        if ret == _RCL_RET_SUBSCRIPTION_TAKE_FAILED:
+            return None
+        if ret != _RCL_RET_OK:
+            text = self._rcutils.rcutils_get_error_string().text.decode(errors="replace")
+            self._rcutils.rcutils_reset_error()
+            raise RCLError(f"rcl_take_serialized_message failed ({ret}): {text}")
+        info = self._info
+        meta = {"source_timestamp": info.source_timestamp, "received_timestamp": info.received_timestamp,
+                "publication_sequence_number": info.publication_sequence_number,
+                "reception_sequence_number": info.reception_sequence_number,
+                "publisher_gid": bytes(info.gid)}
+        length = self._buffer.buffer_length
+        if length > max_bytes:
+            return length, meta
+        return ctypes.string_at(self._buffer.buffer, length), meta
+
+    def close(self) -> None:
+        """Free the buffer (once)."""
+        if self._open:
+            self._open = False
+            self._rcutils.rcutils_uint8_array_fini(ctypes.byref(self._buffer))
+
+    def __del__(self) -> None:
+        self.close()

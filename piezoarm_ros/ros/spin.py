@@ -75,10 +75,12 @@ class PiezoNode(Node):
         self.housekeeping_due = -math.inf
 
     def create_direct_subscription(self, msg_type: type, topic: str, callback: Callable[..., None],
-                                   qos: QoSProfile, *, with_info: bool = False) -> DirectSubscription:
+                                   qos: QoSProfile, *, with_info: bool = False,
+                                   max_bytes: int | None = None) -> DirectSubscription:
         """A raw subscription of this node that its spin loop takes from itself
-        (:class:`~piezoarm_ros.ros.inputs.DirectSubscription`)."""
-        return self.inputs.subscribe(self, msg_type, topic, qos, callback, with_info=with_info)
+        (:class:`~piezoarm_ros.ros.inputs.DirectSubscription`; messages longer than ``max_bytes``
+        reach ``callback`` as :class:`~piezoarm_ros.ros.inputs.Withheld` where rcl's take is used)."""
+        return self.inputs.subscribe(self, msg_type, topic, qos, callback, with_info=with_info, max_bytes=max_bytes)
 
     def destroy_node(self) -> None:
         """Destroy the direct subscriptions, then the node; the thread back under normal scheduling,
