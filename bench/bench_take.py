@@ -41,9 +41,12 @@ rclpy.init()
 node = rclpy.create_node("big_sender")
 pub = node.create_publisher(Float64MultiArray, "big", stream_qos("realtime"))
 msg = Float64MultiArray(data=np.zeros({DOUBLES}))
-while True:
-    pub.publish(msg)
-    time.sleep(0.1)
+try:
+    while True:
+        pub.publish(msg)
+        time.sleep(0.1)
+except Exception:  # SIGTERM: rclpy shuts the context down, publish refuses
+    pass
 """
 
 

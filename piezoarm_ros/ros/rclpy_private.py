@@ -22,6 +22,7 @@ from __future__ import annotations
 
 import ctypes
 import importlib.metadata
+import struct
 from typing import Any
 
 CHECKED_RCLPY = ("7.1.",)
@@ -109,6 +110,9 @@ class _MessageInfo(ctypes.Structure):
                 ("from_intra_process", ctypes.c_bool)]
 
 
+_INFO_FIELDS = struct.Struct("=qqQQ8x16s")
+"""``_MessageInfo``'s timestamps, sequence numbers and GID bytes, read in one call."""
+assert _INFO_FIELDS.size <= ctypes.sizeof(_MessageInfo)
 _RCL_RET_OK = 0
 _RCL_RET_SUBSCRIPTION_TAKE_FAILED = 401
 
@@ -117,7 +121,9 @@ def _load_rcl() -> Any:
     if not PRIVATE_AVAILABLE:
         return None
     try:  # rclpy's extension has loaded both: dlopen finds them by soname
-        rcl, rcutils = ctypes.CDLL("librcl.so"), ctypes.CDLL("librcutils.so")
+        # PyDLL: the GIL stays held during the take (as in rclpy's own), so that another Python
+        # thread of the node (the recorder's writer) does not take it over for a switch interval
+        rcl, rcutils = ctypes.PyDLL("librcl.so"), ctypes.CDLL("librcutils.so")
         take = rcl.rcl_take_serialized_message
         take.argtypes = [ctypes.c_void_p, ctypes.POINTER(_Uint8Array), ctypes.POINTER(_MessageInfo), ctypes.c_void_p]
         take.restype = ctypes.c_int
@@ -147,9 +153,8 @@ class SerializedTake:
 
     Why: rclpy's raw take makes a fresh serialized buffer and then a Python ``bytes`` copy of it
     for every message, so a 1e6-double command costs the taking thread two 8 MB allocations and
-    copies before its length can be looked at (``bench/RESULTS_flood.md``). Here the middleware's
-    copy goes into the reused buffer and Python copies only what is accepted; ctypes releases
-    the GIL during the call."""
+    copies before its length can be looked at (``bench/RESULTS_take.md``). Here the middleware's
+    copy goes into the reused buffer and Python copies only what is accepted."""
 
     def __init__(self, handle: Any, capacity: int = 64 * 1024) -> None:
         if _RCL is None:
@@ -162,24 +167,25 @@ class SerializedTake:
         if self._rcutils.rcutils_uint8_array_init(ctypes.byref(self._buffer), capacity, ctypes.byref(allocator)):
             raise MemoryError(f"rcutils_uint8_array_init({capacity}) failed")
         self._open = True
+        self._args = (handle.pointer, ctypes.byref(self._buffer), ctypes.byref(self._info), None)
+        self._info_bytes = memoryview(self._info).cast("B")
 
     def take(self, max_bytes: int) -> tuple[bytes | int, dict[str, Any]] | None:
         """The next message as ``(CDR bytes, info)``, ``(its length in bytes, info)`` if it is
         longer than ``max_bytes`` (not copied), or None if none is waiting. Raises
         :data:`RCLError` if rcl fails otherwise."""
-        with self._handle:
-            ret = self._take(self._handle.pointer, ctypes.byref(self._buffer), ctypes.byref(self._info), None)
+        with self._handle:  # (the rcl subscription is not destroyed while in use)
+            ret = self._take(*self._args)
         if ret == _RCL_RET_SUBSCRIPTION_TAKE_FAILED:
             return None
         if ret != _RCL_RET_OK:
             text = self._rcutils.rcutils_get_error_string().text.decode(errors="replace")
             self._rcutils.rcutils_reset_error()
             raise RCLError(f"rcl_take_serialized_message failed ({ret}): {text}")
-        info = self._info
-        meta = {"source_timestamp": info.source_timestamp, "received_timestamp": info.received_timestamp,
-                "publication_sequence_number": info.publication_sequence_number,
-                "reception_sequence_number": info.reception_sequence_number,
-                "publisher_gid": bytes(info.gid)}
+        source, received, publication, reception, gid = _INFO_FIELDS.unpack_from(self._info_bytes)
+        meta = {"source_timestamp": source, "received_timestamp": received,
+                "publication_sequence_number": publication, "reception_sequence_number": reception,
+                "publisher_gid": gid}
         length = self._buffer.buffer_length
         if length > max_bytes:
             return length, meta
