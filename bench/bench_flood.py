@@ -7,10 +7,11 @@ default, and under normal scheduling) and each input path given (``--paths priva
 the nodes' take through rcl into a reused buffer, the default, against rclpy's take).
 
 Run: ``python bench/bench_flood.py [--seconds 4] [--repeat 2] [--priorities 50,0] [--paths private]
-[--bags DIR] [--settle 15] [--write FILE]`` (``--bags /dev/shm``: the bags in memory, so that a
+[--bags DIR] [--settle 15] [--interface ADDR] [--write FILE]`` (``--bags /dev/shm``: the bags in memory, so that a
 run's disk writeback does not fall into the next one). ``--settle`` s pass idle before every
 run: a run started right after an 8 MB run had a 40 ms stall, one started 15 s later none
-(``RESULTS_flood.md``, session 8).
+(``RESULTS_flood.md``, session 8). ``--interface 127.0.0.1``: the run's nodes on UDP only (no shared
+memory), as ``piezoarm sim --interface`` does.
 
 The flooder is a node in this process on the run's domain (read from the plant's environment),
 publishing on ``/piezoarm/piezo_voltages`` from the moment the plant exists. The numbers are the
@@ -43,6 +44,7 @@ from piezoarm_ros.launch.process import launched_nodes  # noqa: E402
 from piezoarm_ros.launch.sim import run_sim  # noqa: E402
 from piezoarm_ros.ros.inputs import INPUT_PATH_ENV  # noqa: E402
 from piezoarm_ros.ros.qos import stream_qos  # noqa: E402
+from piezoarm_ros.ros.transports import LOOPBACK, Network  # noqa: E402
 
 CONFIG = REPO / "config" / "testbed.yaml"
 LOADS = {"unloaded": None, "flood 20 kHz (malformed tags)": (20_000.0, 5), "20 Hz x 8 MB (1e6 doubles)": (20.0, 1_000_000)}
@@ -96,7 +98,7 @@ def _plant_final(bag: Path) -> dict[str, str]:
 
 
 def one_run(load: tuple[float, int] | None, seconds: float, out: Path, priority: int,
-            path: str = "private") -> dict[str, float]:
+            path: str = "private", network: Network = LOOPBACK) -> dict[str, float]:
     stop, sent = threading.Event(), [0]
     thread = None
     os.environ[INPUT_PATH_ENV] = path  # the node processes inherit it
@@ -105,7 +107,7 @@ def one_run(load: tuple[float, int] | None, seconds: float, out: Path, priority:
         thread.start()
     try:
         run_sim(CONFIG, out, duration_s=seconds, mode="realtime", log=None, timeout_s=seconds * 10 + 60,
-                params={"plant": {"realtime_priority": priority}})
+                params={"plant": {"realtime_priority": priority}}, network=network)
     finally:
         stop.set()
         if thread is not None:
@@ -127,8 +129,10 @@ def main() -> int:
                     help=f"input paths ({INPUT_PATH_ENV}), comma-separated: private, private-rclpy-take, public")
     ap.add_argument("--bags", type=Path, default=None, help="directory for the runs' bags (default: the system's temp)")
     ap.add_argument("--settle", type=float, default=15.0, help="idle seconds before every run")
+    ap.add_argument("--interface", default=None, help="DDS on this address, UDP only (default: loopback, SHM and UDP)")
     ap.add_argument("--write", type=Path)
     args = ap.parse_args()
+    network = LOOPBACK if args.interface is None else Network(interface=args.interface)
     priorities = [int(p) for p in args.priorities.split(",")]
     paths = args.paths.split(",")
     load_avg = " ".join(f"{v:.2f}" for v in os.getloadavg())
@@ -140,7 +144,7 @@ def main() -> int:
                 for i, (name, load) in enumerate(LOADS.items()):
                     out = Path(tmp) / f"r{rep}_{prio}_{path}_{i}"
                     time.sleep(args.settle)
-                    results[prio, path, name].append(one_run(load, args.seconds, out, prio, path))
+                    results[prio, path, name].append(one_run(load, args.seconds, out, prio, path, network))
                     print(prio, path, name, results[prio, path, name][-1], flush=True)
                     for f in out.glob("*.mcap"):  # the numbers are read: the 8 MB runs' bags need not stay
                         f.unlink()
@@ -148,7 +152,8 @@ def main() -> int:
              f"Machine: {os.cpu_count()} cores, {platform.processor() or platform.machine()}, host {platform.node()}; "
              f"Python {platform.python_version()}; load average at start {load_avg} (other jobs shared the machine).",
              f"Realtime `piezoarm sim` at 1 kHz for {args.seconds:g} s, recording "
-             f"(bags in {args.bags or tempfile.gettempdir()}, {args.settle:g} s idle before each run); "
+             f"(bags in {args.bags or tempfile.gettempdir()}, {args.settle:g} s idle before each run, "
+             f"{'shared memory and UDP on loopback' if args.interface is None else 'UDP only on ' + args.interface}); "
              f"{args.repeat} interleaved repetitions.", "",
              "| plant `realtime_priority` | input path | load | longest tick period, µs (each) | ratio to the unloaded run of the "
              "same priority and repetition (each) | p99 period, µs | ticks on time | sent / received / rejected / "
