@@ -57,7 +57,7 @@ class ComposedLoop:
         self._batch_due = [-math.inf] * len(self.batched)
         self.housekeeping_s = min((n.housekeeping_s for n in self.nodes), default=HOUSEKEEPING_S)
         self._housekeeping_due = -math.inf
-        self._waiter: HandleWait | None = None
+        self._waiter = HandleWait(self.nodes[0].context)
         for node in self.nodes:
             node.inputs.bind(executor)
 
@@ -80,8 +80,6 @@ class ComposedLoop:
         if not handles:
             time.sleep(max(timeout_s, 0.0))
             return
-        if self._waiter is None:
-            self._waiter = HandleWait(self.nodes[0].context)
         self._waiter.wait(handles, timeout_s)
 
     def spin_pass(self) -> None:

@@ -112,7 +112,7 @@ class _MessageInfo(ctypes.Structure):
 
 _INFO_FIELDS = struct.Struct("=qqQQ8x16s")
 """``_MessageInfo``'s timestamps, sequence numbers and GID bytes, read in one call."""
-assert _INFO_FIELDS.size <= ctypes.sizeof(_MessageInfo)
+assert _INFO_FIELDS.size == _MessageInfo.from_intra_process.offset  # the same layout, field by field
 _RCL_RET_OK = 0
 _RCL_RET_SUBSCRIPTION_TAKE_FAILED = 401
 

@@ -267,7 +267,7 @@ def decode_checked(wire: ArrayWire, data: bytes, faults: Any, what: str,
     ``rejected_wrong_length``, ``rejected_nan`` or ``rejected_inf`` and warned about as
     ``<what> rejected: ...``: a node never acts on a malformed input. Bytes longer than
     :attr:`ArrayWire.max_bytes` are ``rejected_oversized`` by their length alone, not decoded (the
-input path hands them over as :class:`~piezoarm_ros.ros.inputs.Withheld`, a length). A
+    input path hands them over as :class:`~piezoarm_ros.ros.inputs.Withheld`, a length). A
     malformed step tag is ``rejected_malformed_tag`` unless ``keep_malformed`` (the plant's
     command gate decides: tag :data:`~piezoarm_ros.protocol.MALFORMED`)."""
     if len(data) > wire.max_bytes:
