@@ -39,7 +39,8 @@ from rclpy.node import Node  # noqa: E402
 from rclpy.serialization import serialize_message  # noqa: E402
 from std_msgs.msg import Float64MultiArray, MultiArrayDimension  # noqa: E402
 
-from piezoarm_ros.bag import BagReader  # noqa: E402
+from bench_ros import emit, last_status  # noqa: E402
+
 from piezoarm_ros.launch.process import launched_nodes  # noqa: E402
 from piezoarm_ros.launch.sim import run_sim  # noqa: E402
 from piezoarm_ros.ros.inputs import INPUT_PATH_ENV  # noqa: E402
@@ -87,16 +88,6 @@ def _flooder(rate_hz: float, size: int, stop: threading.Event, sent: list[int]) 
         rclpy.try_shutdown(context=ctx)
 
 
-def _plant_final(bag: Path) -> dict[str, str]:
-    last: dict[str, str] = {}
-    with BagReader(bag) as reader:
-        for msg in reader.messages(["/diagnostics"]):
-            for status in reader.decode(msg).status:
-                if status.name.endswith(": plant"):
-                    last = {kv.key: kv.value for kv in status.values}
-    return last
-
-
 def one_run(load: tuple[float, int] | None, seconds: float, out: Path, priority: int,
             path: str = "private", network: Network = LOOPBACK) -> dict[str, float]:
     stop, sent = threading.Event(), [0]
@@ -112,7 +103,7 @@ def one_run(load: tuple[float, int] | None, seconds: float, out: Path, priority:
         stop.set()
         if thread is not None:
             thread.join(timeout=30)
-    d = _plant_final(out)
+    d = last_status(out, ": plant")
     return {"period_max_us": float(d["period_max_us"]), "period_p99_us": float(d["period_p99_us"]),
             "on_time": float(d["ticks_on_time_fraction"]), "overruns": float(d["overruns"]),
             "received": float(d["commands_received"]), "rejected": float(d["commands_rejected"]),
@@ -148,9 +139,9 @@ def main() -> int:
                     print(prio, path, name, results[prio, path, name][-1], flush=True)
                     for f in out.glob("*.mcap"):  # the numbers are read: the 8 MB runs' bags need not stay
                         f.unlink()
-    lines = [f"# The realtime loop under hostile input (`bench/bench_flood.py`)", "",
+    lines = ["# The realtime loop under hostile input (`bench/bench_flood.py`)", "",
              f"Machine: {os.cpu_count()} cores, {platform.processor() or platform.machine()}, host {platform.node()}; "
-             f"Python {platform.python_version()}; load average at start {load_avg} (other jobs shared the machine).",
+             f"Python {platform.python_version()}; load average at start {load_avg}.",
              f"Realtime `piezoarm sim` at 1 kHz for {args.seconds:g} s, recording "
              f"(bags in {args.bags or tempfile.gettempdir()}, {args.settle:g} s idle before each run, "
              f"{'shared memory and UDP on loopback' if args.interface is None else 'UDP only on ' + args.interface}); "
@@ -176,10 +167,7 @@ def main() -> int:
               "only while one publisher is matched, so not with the flooder matched (see `ros/inputs.py`). "
               "`received` + `dropped` < `sent`: the flooder's messages after its last one received "
               "(no later one shows their gap), or gaps not countable."]
-    text = "\n".join(lines) + "\n"
-    print(text)
-    if args.write:
-        args.write.write_text(text)
+    emit(lines, args.write)
     return 0
 
 

@@ -23,11 +23,10 @@ HERE = Path(__file__).resolve().parent
 sys.path.insert(0, str(HERE))
 sys.path.insert(0, str(HERE.parent))
 
-from bench_ros import lockstep_rate, machine, pingpong_rate  # noqa: E402
+from bench_ros import emit, lockstep_rate, machine, pingpong_rate  # noqa: E402
 
 from piezoarm_ros.ros.inputs import INPUT_PATH_ENV  # noqa: E402
 from piezoarm_ros.ros.rclpy_private import RCLPY_VERSION  # noqa: E402
-
 
 
 def measure(path: str, what: str, steps: int, work: Path) -> float:
@@ -52,7 +51,7 @@ def main() -> int:
     paths = ("private", other)
     info = machine()
     lines = ["# Input path benchmark (`bench/bench_inputs.py`)", "",
-             f"Host {info.get('host', os.uname().nodename)}: {info['nproc']} cores, {info['cpu']}; Python "
+             f"Host {info['host']}: {info['nproc']} cores, {info['cpu']}; Python "
              f"{info['python']}; rclpy {RCLPY_VERSION}; load average at start {info['load']}.", "",
              f"| measurement | private (steps/s, median) | {other} (steps/s, median) | {other} / private "
              "(median of per-repetition ratios) |",
@@ -70,10 +69,7 @@ def main() -> int:
             lines.append(f"| {label} | {statistics.median(rates['private']):.0f} | "
                          f"{statistics.median(rates[other]):.0f} | {ratio:.2f} |")
     lines += ["", f"{args.steps} steps per run, {args.repeat} interleaved repetitions per path."]
-    text = "\n".join(lines) + "\n"
-    print(text)
-    if args.write:
-        Path(args.write).write_text(text)
+    emit(lines, args.write)
     return 0
 
 

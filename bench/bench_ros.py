@@ -406,11 +406,19 @@ def machine() -> dict[str, str]:
         except importlib.metadata.PackageNotFoundError:
             pass
     return {
-        "nproc": str(os.cpu_count()), "cpu": cpu, "python": platform.python_version(),
+        "host": platform.node(), "nproc": str(os.cpu_count()), "cpu": cpu, "python": platform.python_version(),
         "versions": ", ".join(f"{k} {v}" for k, v in versions.items()),
         "rmw": os.environ.get("RMW_IMPLEMENTATION", "rmw_fastrtps_cpp (default)"),
         "load": " ".join(f"{x:.2f}" for x in os.getloadavg()),
     }
+
+
+def emit(lines: list[str], write: str | Path | None) -> None:
+    """Print a benchmark's result lines, and write them to ``write`` when given."""
+    text = "\n".join(lines) + "\n"
+    print(text)
+    if write:
+        Path(write).write_text(text)
 
 
 def main() -> int:

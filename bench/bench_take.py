@@ -16,7 +16,6 @@ from __future__ import annotations
 
 import argparse
 import os
-import platform
 import statistics
 import subprocess
 import sys
@@ -27,6 +26,7 @@ REPO = Path(__file__).resolve().parents[1]
 sys.path.insert(0, str(REPO))
 
 import numpy as np  # noqa: E402
+from bench_ros import emit, machine  # noqa: E402
 
 from piezoarm_ros.launch.lease import DomainLease  # noqa: E402
 
@@ -102,7 +102,7 @@ def main() -> int:
     ap.add_argument("--repeat", type=int, default=3)
     ap.add_argument("--write", type=Path)
     args = ap.parse_args()
-    load_avg = " ".join(f"{v:.2f}" for v in os.getloadavg())
+    info = machine()
     takes: dict[str, list[float]] = {p: [] for p in PATHS}
     anchors = []
     with DomainLease() as lease:
@@ -119,8 +119,8 @@ def main() -> int:
             sender.terminate()
             sender.wait(timeout=30)
     anchor = statistics.median(anchors)
-    lines = ["Machine: " f"{os.cpu_count()} cores, {platform.processor() or platform.machine()}, host {platform.node()}; "
-             f"Python {platform.python_version()}; load average at start {load_avg}.",
+    lines = [f"Machine: {info['nproc']} cores, {info['cpu']}, host {info['host']}; Python {info['python']}; "
+             f"{info['versions']}; load average at start {info['load']}.",
              f"A take of one 1e6-double command (8,000,020 bytes), {args.repeat} interleaved repetitions of "
              f"{args.seconds:g} s per path; anchor: one 8 MB numpy copy, median {anchor:.2f} ms.", "",
              "| input path | takes | median, ms | p90, ms | max, ms | median / anchor |", "|---|---|---|---|---|---|"]
@@ -129,10 +129,7 @@ def main() -> int:
         p90 = times[int(0.9 * (len(times) - 1))]
         lines.append(f"| {path} | {len(times)} | {statistics.median(times):.2f} | {p90:.2f} | {times[-1]:.2f} | "
                      f"{statistics.median(times) / anchor:.1f}x |")
-    text = "\n".join(lines) + "\n"
-    print(text)
-    if args.write:
-        args.write.write_text(text)
+    emit(lines, args.write)
     return 0
 
 
