@@ -7,11 +7,18 @@ default, and under normal scheduling) and each input path given (``--paths priva
 the nodes' take through rcl into a reused buffer, the default, against rclpy's take).
 
 Run: ``python bench/bench_flood.py [--seconds 4] [--repeat 2] [--priorities 50,0] [--paths private]
-[--bags DIR] [--settle 15] [--interface ADDR] [--write FILE]`` (``--bags /dev/shm``: the bags in memory, so that a
+[--publish-thread on,off] [--loads 0,1,2,3] [--bags DIR] [--settle 15] [--interface ADDR] [--write FILE]`` (``--bags /dev/shm``: the bags in memory, so that a
 run's disk writeback does not fall into the next one). ``--settle`` s pass idle before every
 run: a run started right after an 8 MB run had a 40 ms stall, one started 15 s later none
 (``RESULTS_flood.md``, session 8). ``--interface 127.0.0.1``: the run's nodes on UDP only (no shared
 memory), as ``piezoarm sim --interface`` does.
+
+The loads: a flood of malformed commands, commands of 8 MB, and visiting subscribers (a new
+participant every 0.5 s, each staying 2 s: what ``ros2 topic echo`` or a Foxglove bridge joining
+a run does to it; on Fast DDS 2.14 a process first writing to a new participant's idle
+shared-memory port can wait 333 ms, see ``piezoarm_ros/ros/outbox.py``). ``--publish-thread
+on,off`` compares the plant publishing from its outbox's thread (the default) with the loop
+publishing itself.
 
 The flooder is a node in this process on the run's domain (read from the plant's environment),
 publishing on ``/piezoarm/piezo_voltages`` from the moment the plant exists. The numbers are the
@@ -28,6 +35,7 @@ import tempfile
 import threading
 import time
 from pathlib import Path
+from typing import Any
 
 REPO = Path(__file__).resolve().parents[1]
 sys.path.insert(0, str(REPO))
@@ -48,7 +56,10 @@ from piezoarm_ros.ros.qos import stream_qos  # noqa: E402
 from piezoarm_ros.ros.transports import LOOPBACK, Network  # noqa: E402
 
 CONFIG = REPO / "config" / "testbed.yaml"
-LOADS = {"unloaded": None, "flood 20 kHz (malformed tags)": (20_000.0, 5), "20 Hz x 8 MB (1e6 doubles)": (20.0, 1_000_000)}
+LOADS = {"unloaded": None, "flood 20 kHz (malformed tags)": (20_000.0, 5), "20 Hz x 8 MB (1e6 doubles)": (20.0, 1_000_000),
+         "a subscriber joins every 0.5 s": ("visitors", 0.5)}
+VISIT_S = 2.0
+"""How long each visiting subscriber stays (s)."""
 
 
 def _message(n: int) -> bytes:
@@ -59,13 +70,9 @@ def _message(n: int) -> bytes:
 
 
 def _flooder(rate_hz: float, size: int, stop: threading.Event, sent: list[int]) -> None:
-    me = os.getpid()
-    while not stop.is_set() and "plant" not in (nodes := launched_nodes(me)):
-        time.sleep(0.01)
-    if stop.is_set():
+    domain = _run_domain(stop)
+    if domain is None:
         return
-    env = Path(f"/proc/{nodes['plant']}/environ").read_bytes().split(b"\0")
-    domain = int(next(e for e in env if e.startswith(b"ROS_DOMAIN_ID=")).split(b"=", 1)[1])
     ctx = Context()
     rclpy.init(args=[], context=ctx, domain_id=domain)
     try:
@@ -88,17 +95,64 @@ def _flooder(rate_hz: float, size: int, stop: threading.Event, sent: list[int]) 
         rclpy.try_shutdown(context=ctx)
 
 
-def one_run(load: tuple[float, int] | None, seconds: float, out: Path, priority: int,
-            path: str = "private", network: Network = LOOPBACK) -> dict[str, float]:
+def _run_domain(stop: threading.Event) -> int | None:
+    """The ROS domain of the run this process launched, once its plant exists (None if stopped first)."""
+    me = os.getpid()
+    while not stop.is_set() and "plant" not in (nodes := launched_nodes(me)):
+        time.sleep(0.01)
+    if stop.is_set():
+        return None
+    env = Path(f"/proc/{nodes['plant']}/environ").read_bytes().split(b"\0")
+    return int(next(e for e in env if e.startswith(b"ROS_DOMAIN_ID=")).split(b"=", 1)[1])
+
+
+def _visitors(every_s: float, stop: threading.Event, sent: list[int]) -> None:
+    """Every ``every_s`` a new participant (its own rclpy Context) subscribes to the plant's
+    ``tip_state`` (reliable, as ``ros2 topic echo`` or a Foxglove bridge would) and leaves after
+    :data:`VISIT_S`; ``sent[0]`` counts them. Each one makes the run's processes open its new
+    shared-memory ports (the trigger of Fast DDS's 333 ms health-check wait)."""
+    from rclpy.qos import QoSProfile, ReliabilityPolicy
+
+    domain = _run_domain(stop)
+    if domain is None:
+        return
+    present: list[tuple[float, Context, Node]] = []
+    t_next = time.monotonic()
+    try:
+        while not stop.is_set():
+            now = time.monotonic()
+            while present and present[0][0] <= now:
+                _, ctx, node = present.pop(0)
+                node.destroy_node()
+                rclpy.try_shutdown(context=ctx)
+            if now >= t_next:
+                t_next += every_s
+                ctx = Context()
+                rclpy.init(args=[], context=ctx, domain_id=domain)
+                node = Node(f"visitor_{sent[0]}", context=ctx)
+                node.create_subscription(Float64MultiArray, "/piezoarm/tip_state", lambda _msg: None,
+                                         QoSProfile(depth=10, reliability=ReliabilityPolicy.RELIABLE))
+                present.append((now + VISIT_S, ctx, node))
+                sent[0] += 1
+            time.sleep(0.01)
+    finally:
+        for _, ctx, node in present:
+            node.destroy_node()
+            rclpy.try_shutdown(context=ctx)
+
+
+def one_run(load: tuple[Any, Any] | None, seconds: float, out: Path, priority: int,
+            path: str = "private", network: Network = LOOPBACK, publish_thread: bool = True) -> dict[str, float]:
     stop, sent = threading.Event(), [0]
     thread = None
     os.environ[INPUT_PATH_ENV] = path  # the node processes inherit it
     if load is not None:
-        thread = threading.Thread(target=_flooder, args=(*load, stop, sent), daemon=True)
+        target, args = (_visitors, load[1:]) if load[0] == "visitors" else (_flooder, load)
+        thread = threading.Thread(target=target, args=(*args, stop, sent), daemon=True)
         thread.start()
     try:
         run_sim(CONFIG, out, duration_s=seconds, mode="realtime", log=None, timeout_s=seconds * 10 + 60,
-                params={"plant": {"realtime_priority": priority}}, network=network)
+                params={"plant": {"realtime_priority": priority, "publish_thread": publish_thread}}, network=network)
     finally:
         stop.set()
         if thread is not None:
@@ -107,7 +161,9 @@ def one_run(load: tuple[float, int] | None, seconds: float, out: Path, priority:
     return {"period_max_us": float(d["period_max_us"]), "period_p99_us": float(d["period_p99_us"]),
             "on_time": float(d["ticks_on_time_fraction"]), "overruns": float(d["overruns"]),
             "received": float(d["commands_received"]), "rejected": float(d["commands_rejected"]),
-            "dropped": float(d["commands_dropped"]), "sent": float(sent[0])}
+            "dropped": float(d["commands_dropped"]), "sent": float(sent[0]),
+            "longest_publish_us": float(d.get("outbox_longest_publish_us", "nan")),
+            "outbox_dropped": float(d.get("outbox_dropped", "nan"))}
 
 
 def main() -> int:
@@ -118,6 +174,11 @@ def main() -> int:
                     help="plant realtime_priority values, comma-separated (0: normal scheduling)")
     ap.add_argument("--paths", default="private",
                     help=f"input paths ({INPUT_PATH_ENV}), comma-separated: private, private-rclpy-take, public")
+    ap.add_argument("--publish-thread", default="on",
+                    help="the plant's publish_thread, comma-separated: on (its outbox publishes), off (the loop does)")
+    ap.add_argument("--loads", default="0,1,2,3",
+                    help="which loads, by index, comma-separated (0 must be among them): "
+                    + ", ".join(f"{i} {name}" for i, name in enumerate(LOADS)))
     ap.add_argument("--bags", type=Path, default=None, help="directory for the runs' bags (default: the system's temp)")
     ap.add_argument("--settle", type=float, default=15.0, help="idle seconds before every run")
     ap.add_argument("--interface", default=None, help="DDS on this address, UDP only (default: loopback, SHM and UDP)")
@@ -126,17 +187,24 @@ def main() -> int:
     network = LOOPBACK if args.interface is None else Network(interface=args.interface)
     priorities = [int(p) for p in args.priorities.split(",")]
     paths = args.paths.split(",")
+    threads = [{"on": True, "off": False}[t] for t in args.publish_thread.split(",")]
+    names = list(LOADS)
+    loads = {names[int(i)]: LOADS[names[int(i)]] for i in args.loads.split(",")}
+    if "unloaded" not in loads:
+        ap.error("--loads: 0 (unloaded), the denominator, must be among them")
     load_avg = " ".join(f"{v:.2f}" for v in os.getloadavg())
-    variants = [(prio, path) for path in paths for prio in priorities]
-    results: dict[tuple[int, str, str], list[dict[str, float]]] = {(*v, name): [] for v in variants for name in LOADS}
+    variants = [(prio, path, thread) for thread in threads for path in paths for prio in priorities]
+    results: dict[tuple[int, str, bool, str], list[dict[str, float]]] = {
+        (*v, name): [] for v in variants for name in loads}
     with tempfile.TemporaryDirectory(prefix="bench-flood-", dir=args.bags) as tmp:
         for rep in range(args.repeat):
-            for prio, path in variants:
-                for i, (name, load) in enumerate(LOADS.items()):
-                    out = Path(tmp) / f"r{rep}_{prio}_{path}_{i}"
+            for prio, path, thread in variants:
+                for i, (name, load) in enumerate(loads.items()):
+                    out = Path(tmp) / f"r{rep}_{prio}_{path}_{thread}_{i}"
                     time.sleep(args.settle)
-                    results[prio, path, name].append(one_run(load, args.seconds, out, prio, path, network))
-                    print(prio, path, name, results[prio, path, name][-1], flush=True)
+                    runs = results[prio, path, thread, name]
+                    runs.append(one_run(load, args.seconds, out, prio, path, network, thread))
+                    print(prio, path, thread, name, runs[-1], flush=True)
                     for f in out.glob("*.mcap"):  # the numbers are read: the 8 MB runs' bags need not stay
                         f.unlink()
     lines = ["# The realtime loop under hostile input (`bench/bench_flood.py`)", "",
@@ -146,21 +214,25 @@ def main() -> int:
              f"(bags in {args.bags or tempfile.gettempdir()}, {args.settle:g} s idle before each run, "
              f"{'shared memory and UDP on loopback' if args.interface is None else 'UDP only on ' + args.interface}); "
              f"{args.repeat} interleaved repetitions.", "",
-             "| plant `realtime_priority` | input path | load | longest tick period, µs (each) | ratio to the unloaded run of the "
-             "same priority and repetition (each) | p99 period, µs | ticks on time | sent / received / rejected / "
-             "dropped (last repetition) |",
-             "|---|---|---|---|---|---|---|---|"]
-    for (prio, path, name), runs in results.items():
-        base = [r["period_max_us"] for r in results[prio, path, "unloaded"]]
+             "| plant `realtime_priority` | input path | `publish_thread` | load | longest tick period, µs (each) | "
+             "ratio to the unloaded run of the same variant and repetition (each) | p99 period, µs | ticks on time | "
+             "longest publish, µs (each) | sent / received / rejected / dropped (last repetition) |",
+             "|---|---|---|---|---|---|---|---|---|---|"]
+    for (prio, path, thread, name), runs in results.items():
+        base = [r["period_max_us"] for r in results[prio, path, thread, "unloaded"]]
         ratios = [r["period_max_us"] / b for r, b in zip(runs, base)]
         last = runs[-1]
         each = ", ".join(f"{r['period_max_us']:.0f}" for r in runs)
-        lines.append(f"| {prio if prio else '0 (normal scheduling)'} | {path} | {name} | {each} | "
-                     f"**{max(ratios):.2f}** max ({', '.join(f'{x:.2f}' for x in ratios)}) | "
+        publish = ", ".join(f"{r['longest_publish_us']:.0f}" for r in runs) if thread else "(the loop's)"
+        lines.append(f"| {prio if prio else '0 (normal scheduling)'} | {path} | {'on' if thread else 'off'} | {name} | "
+                     f"{each} | **{max(ratios):.2f}** max ({', '.join(f'{x:.2f}' for x in ratios)}) | "
                      f"{statistics.median(r['period_p99_us'] for r in runs):.0f} | "
-                     f"{statistics.median(r['on_time'] for r in runs):.3f} | "
+                     f"{statistics.median(r['on_time'] for r in runs):.3f} | {publish} | "
                      f"{last['sent']:.0f} / {last['received']:.0f} / {last['rejected']:.0f} / {last['dropped']:.0f} |")
     lines += ["", "Target: the longest tick period under each load ≤ 2x the unloaded run's (issue 14.5). "
+              "`longest publish`: the plant's outbox's longest single publish (`outbox_longest_publish_us`), "
+              "the middleware's stall that its thread waited out instead of the loop. "
+              "`sent` for the visiting subscribers: how many joined. "
               "`dropped`: commands that never reached the plant's callback, from the gaps in each "
               "publisher's sequence numbers (overwritten in the depth-1 reader, or lost on the way: a "
               "fragmented 8 MB sample not received whole); per publisher on `private`, on the other paths "

@@ -226,6 +226,8 @@ class Plant(PlantDiagnostics, PiezoNode):
             self._publish_step()
         else:
             set_timer_slack(1e-6)
+            if self.params.publish_thread:
+                self.start_outbox()
             self.enter_realtime(self.params.realtime_priority, self.params.middleware_priority, self.params.cpu_latency_us)
             self._t0 = time.perf_counter()
             self._stamp0_ns = time.time_ns()
@@ -374,6 +376,7 @@ class Plant(PlantDiagnostics, PiezoNode):
     def _end(self) -> None:
         self.finished = True
         self.wall_s = time.perf_counter() - self._run_started
+        self.flush_outbox()  # the last diagnostics count every message sent
         self._publish_diagnostics()
         if self.params.run_report:
             run_report(self.params.run_report, self.wall_figures())

@@ -103,6 +103,8 @@ class PlantDiagnostics:
                 "ticks_on_time_fraction": self.lateness_us.fraction_at_most(ON_TIME_US),
                 "period_p50_us": self.period_us.percentile(50), "period_p99_us": self.period_us.percentile(99),
                 "period_max_us": self.period_us.max_us,
+                "publish_thread": self.outbox is not None,
+                **(self.outbox.figures() if self.outbox is not None else {}),
             })
         if self.params.mode == "lockstep":  # simulated time only: the wall figures go to run_report
             values.update({f"published {topic}": n for topic, n in sorted(self.published_counts().items())})

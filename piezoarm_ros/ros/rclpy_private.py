@@ -13,7 +13,11 @@ Three things use it, each only through this module and each with a public fallba
 - the address of an rcl subscription (``Subscription.pointer``), for :class:`SerializedTake`:
   ``rcl_take_serialized_message`` (rcl's public C API) called through :mod:`ctypes` into one
   reused buffer, so that a message's length is known before any Python object is made of it
-  and an oversized one costs no copy into Python; falls back to rclpy's own take.
+  and an oversized one costs no copy into Python; falls back to rclpy's own take;
+- the address of an rcl publisher (``Publisher.pointer``), for :class:`SerializedPublish`:
+  ``rcl_publish_serialized_message`` called with the GIL released, so that a publish the
+  middleware holds up does not hold up the process's other Python threads; falls back to
+  rclpy's publish (which keeps the GIL).
 
 :data:`PRIVATE_AVAILABLE` is true only on the rclpy versions in :data:`CHECKED_RCLPY`, on which
 the test suite runs both paths.
@@ -139,7 +143,28 @@ def _load_rcl() -> Any:
         return None
 
 
+class _Serialized(ctypes.Structure):
+    """``rcl_serialized_message_t`` (a ``rcutils_uint8_array_t``) pointing into a ``bytes``:
+    rmw reads ``buffer_length`` bytes of it and neither frees nor grows it."""
+    _fields_ = [("buffer", ctypes.c_char_p), ("buffer_length", ctypes.c_size_t),
+                ("buffer_capacity", ctypes.c_size_t), ("allocator", _Allocator)]
+
+
+def _load_publish() -> Any:
+    if not PRIVATE_AVAILABLE:
+        return None
+    try:
+        # CDLL: the GIL is released for the call (a publish can wait on the middleware's locks)
+        publish = ctypes.CDLL("librcl.so").rcl_publish_serialized_message
+        publish.argtypes = [ctypes.c_void_p, ctypes.POINTER(_Serialized), ctypes.c_void_p]
+        publish.restype = ctypes.c_int
+        return publish
+    except (OSError, AttributeError):  # pragma: no cover -- another layout of the libraries
+        return None
+
+
 _RCL = _load_rcl()
+_PUBLISH = _load_publish() if _RCL is not None else None
 RCL_TAKE_AVAILABLE = _RCL is not None
 """:class:`SerializedTake` can be made (librcl and librcutils found, rclpy checked)."""
 
@@ -199,3 +224,42 @@ class SerializedTake:
 
     def __del__(self) -> None:
         self.close()
+
+
+RCL_PUBLISH_AVAILABLE = _PUBLISH is not None
+""":class:`SerializedPublish` releases the GIL while it publishes (rclpy checked, librcl found)."""
+
+
+class SerializedPublish:
+    """Publish CDR bytes on rclpy publisher ``pub`` through ``rcl_publish_serialized_message``
+    with the GIL released (:data:`RCL_PUBLISH_AVAILABLE`), or through rclpy's own publish,
+    which keeps the GIL for the call, where that is not available.
+
+    Why: Fast DDS 2.14 can hold a publish for a third of a second on a lock its discovery
+    thread keeps while it health-checks another process's shared-memory port
+    (eProsima/Fast-DDS#6535, ``bench/RESULTS_flood.md``); a thread publishing this way waits
+    alone, the process's other threads (the realtime loop) run on."""
+
+    def __init__(self, pub: Any) -> None:
+        self.pub = pub
+        self.releases_gil = _PUBLISH is not None
+        self._msg = _Serialized()
+
+    def publish(self, data: bytes) -> None:
+        """Publish ``data`` (serialized CDR of the publisher's type); :data:`RCLError` if rcl
+        refuses (a full KEEP_ALL history: the caller retries)."""
+        if _PUBLISH is None:
+            self.pub.publish(data)
+            return
+        msg = self._msg
+        msg.buffer = data  # points into data (kept alive by msg until the next call)
+        msg.buffer_length = msg.buffer_capacity = len(data)
+        handle = self.pub.handle
+        with handle:  # (the rcl publisher is not destroyed while in use)
+            ret = _PUBLISH(handle.pointer, ctypes.byref(msg), None)
+        if ret != _RCL_RET_OK:
+            assert _RCL is not None
+            rcutils = _RCL[1]
+            text = rcutils.rcutils_get_error_string().text.decode(errors="replace")
+            rcutils.rcutils_reset_error()
+            raise RCLError(f"rcl_publish_serialized_message failed ({ret}): {text}")

@@ -24,6 +24,7 @@ from rclpy.duration import Duration
 from rclpy.executors import ExternalShutdownException
 from rclpy.node import Node
 from rclpy.qos import QoSProfile
+from rclpy.serialization import serialize_message
 from rclpy.signals import SignalHandlerOptions
 
 from ..errors import ConfigError, PiezoarmError, one_line
@@ -32,12 +33,15 @@ from .cpu_latency import hold_cpu_latency, release_cpu_latency
 from .inputs import TAKE_PER_PASS, DirectInputs, DirectSubscription, input_path
 from .rclpy_private import RCLError
 from .libc import follow_launcher, normal_scheduling, set_fifo_priority, set_other_threads_fifo
+from .outbox import Outbox
 from .params import declare_params
 from .stop import StopRequest, stop_signals
 from .transports import loopback_by_default
 
 PUBLISH_GIVE_UP_S = 60.0
 """How long a node retries a publish blocked by a reader that stopped acknowledging (s)."""
+OUTBOX_FLUSH_S = 5.0
+"""How long a node's end waits for its outbox to send what is queued (s)."""
 HOUSEKEEPING_S = 0.005
 
 class PiezoNode(Node):
@@ -73,6 +77,21 @@ class PiezoNode(Node):
         self.inputs = DirectInputs(self.context)
         """The node's per-step inputs (:mod:`piezoarm_ros.ros.inputs`)."""
         self.housekeeping_due = -math.inf
+        self.outbox: Outbox | None = None
+        """Where :meth:`publish_waiting` hands its messages once :meth:`start_outbox` was called."""
+
+    def start_outbox(self) -> None:
+        """From now on :meth:`publish_waiting` queues CDR bytes to an :class:`~.outbox.Outbox`
+        (published by a thread of its own, in order) instead of publishing in the caller's
+        thread. Call it from a normally scheduled thread: the outbox's thread is not real-time."""
+        if self.outbox is None:
+            self.outbox = Outbox(lambda text: self.get_logger().warning(text),
+                                 stopping=lambda: self.stop_signal is not None)
+
+    def flush_outbox(self, timeout_s: float = OUTBOX_FLUSH_S) -> None:
+        """Wait until the outbox (if any) has sent what is queued; a warning if it could not."""
+        if self.outbox is not None and not self.outbox.flush(timeout_s):
+            self.get_logger().warning(f"outbox: {self.outbox.failure or f'not empty after {timeout_s:g} s'}")
 
     def create_direct_subscription(self, msg_type: type, topic: str, callback: Callable[..., None],
                                    qos: QoSProfile, *, with_info: bool = False,
@@ -87,6 +106,7 @@ class PiezoNode(Node):
         the CPU latency request withdrawn."""
         normal_scheduling()
         release_cpu_latency()
+        self._close_outbox()
         self.inputs.destroy()
         super().destroy_node()
 
@@ -135,7 +155,11 @@ class PiezoNode(Node):
         ``/diagnostics`` reports them (``published <topic>``), so that a bag's counts can be
         checked against what was sent: the difference is what the recorder lost.
         """
-        return {pub.topic_name: n for pub, n in self._published.items()}
+        counts = {pub.topic_name: n for pub, n in self._published.items()}
+        if self.outbox is not None:
+            for pub, n in dict(self.outbox.published).items():
+                counts[pub.topic_name] = counts.get(pub.topic_name, 0) + n
+        return counts
 
     def publish_waiting(self, pub: Any, msg: Any, give_up_s: float = PUBLISH_GIVE_UP_S) -> bool:
         """Publish, waiting while a KEEP_ALL history is full.
@@ -144,8 +168,16 @@ class PiezoNode(Node):
         participant's lease expires) fills a KEEP_ALL writer's history; rmw then fails the
         publish after blocking briefly. This retries (warning once a second) until the message
         goes out, the node is asked to stop or ``give_up_s`` passes; False then (the node
-        :meth:`finish`-es with exit code 1).
+        :meth:`finish`-es with exit code 1). With an outbox (:meth:`start_outbox`) the message
+        is queued and the outbox's thread does the waiting.
         """
+        if self.outbox is not None:
+            if not isinstance(msg, bytes):
+                msg = serialize_message(msg)
+            if self.outbox.put(pub, msg, give_up_s):
+                return True
+            self.finish(1, self.outbox.failure)
+            return False
         start = time.monotonic()
         while True:
             try:
@@ -170,6 +202,7 @@ class PiezoNode(Node):
         lagging recorder still gets the end of the run. Nodes holding files extend this."""
         from concurrent.futures import ThreadPoolExecutor
 
+        self._close_outbox()
         pubs = [pub for pub in self.publishers if pub.get_subscription_count() > 0]
         if not pubs:
             return
@@ -179,6 +212,18 @@ class PiezoNode(Node):
         for pub, ok in zip(pubs, acked):
             if not ok:
                 self.get_logger().warning(f"{pub.topic_name}: not every subscriber acknowledged the last messages")
+
+
+    def _close_outbox(self) -> None:
+        """Send what the outbox holds (at most :data:`OUTBOX_FLUSH_S`) and end its thread; later
+        publishes go out directly."""
+        outbox, self.outbox = self.outbox, None
+        if outbox is None:
+            return
+        if not outbox.close(OUTBOX_FLUSH_S):
+            self.get_logger().warning(f"outbox: {outbox.failure or 'messages left unsent at the end'}")
+        for pub, n in outbox.published.items():
+            self._published[pub] = self._published.get(pub, 0) + n
 
 
 SPIN_PERIOD_S = 0.1
