@@ -7,13 +7,11 @@ same configuration, byte for byte, and the plant's ``/diagnostics`` counts the f
 (``rejected_malformed_tag``), with no stale controller answer."""
 from __future__ import annotations
 
-import os
 import threading
 import time
 from pathlib import Path
 from typing import Any
 
-import numpy as np
 import pytest
 from conftest import TESTBED
 

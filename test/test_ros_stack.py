@@ -30,7 +30,7 @@ from piezoarm_ros.core.simulate import simulate_sampled
 rclpy = pytest.importorskip("rclpy")
 
 from piezoarm_ros.launch.sim import SimResult, run_sim  # noqa: E402
-from piezoarm_ros.ros.wire import aligned, aligned_empty  # noqa: E402
+from piezoarm_ros.core.aligned import aligned, aligned_empty  # noqa: E402
 
 NS = "/piezoarm"
 DATA = {f"{NS}/state": "X", f"{NS}/tip_state": "tip", f"{NS}/piezo_voltages": "U"}

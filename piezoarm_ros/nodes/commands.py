@@ -30,9 +30,10 @@ from typing import Any
 
 import numpy as np
 
+from ..core.aligned import aligned_empty
 from ..core.model import TORQUE_NAMES, Model
 from ..protocol import MALFORMED
-from ..ros.wire import ArrayWire, aligned_empty
+from ..ros.wire import ArrayWire
 
 REJECTED_KINDS = ("wrong_length", "nan", "inf", "stale", "unsolicited", "undecodable", "oversized",
                   "malformed_tag", "untagged")

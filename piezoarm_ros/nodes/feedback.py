@@ -23,11 +23,12 @@ from __future__ import annotations
 
 import numpy as np
 
+from ..core.aligned import aligned, aligned_empty
 from ..core.lqg import LqgDesign, design_lqg, estimator_summary
 from ..core.lqr import LqrDesign
 from ..core.model import Model
 from ..protocol import ESTIMATE_TOPIC, MEASUREMENTS_TOPIC, STATE_LABEL, STATE_TOPIC, estimate_label, measurement_label
-from ..ros.wire import ArrayWire, aligned, aligned_empty
+from ..ros.wire import ArrayWire
 
 
 def _full_vector(design: LqrDesign) -> tuple[np.ndarray, np.ndarray]:

@@ -20,7 +20,9 @@ so it does not itself run on ``use_sim_time``.
 **realtime**: ticks at ``t0 + (j + 1) dt`` (wall), each stepping with the newest commands held; a
 stream silent for ``command_timeout_s`` is dropped to zero by its watchdog until it speaks again.
 Every stamp is wall-clock, the system time of step ``k``'s instant (the run's start + ``k dt``),
-on the clock of the recorder's log times and of ``/diagnostics``.
+on the clock of the recorder's log times and of ``/diagnostics``. The loop hands its messages to
+an outbox (:mod:`piezoarm_ros.ros.outbox`, ``publish_thread``) whose thread publishes them, so
+that a publish the middleware holds up does not hold up the tick.
 """
 from __future__ import annotations
 
@@ -226,8 +228,8 @@ class Plant(PlantDiagnostics, PiezoNode):
             self._publish_step()
         else:
             set_timer_slack(1e-6)
-            if self.params.publish_thread:
-                self.start_outbox()
+            if self.params.publish_thread:  # its thread one priority below the loop's
+                self.start_outbox(max(self.params.realtime_priority - 1, 0))
             self.enter_realtime(self.params.realtime_priority, self.params.middleware_priority, self.params.cpu_latency_us)
             self._t0 = time.perf_counter()
             self._stamp0_ns = time.time_ns()

@@ -45,10 +45,10 @@ class PlantParams:
                                      "the loop's: a lock the tick waits for is not held by a thread a busy "
                                      "program keeps off the CPU (0, the default = they keep normal scheduling; 40 "
                                      "measured in bench/RESULTS_compose.md)", 0, lo=0, hi=98)
-    publish_thread: bool = param("realtime: publish from a thread of the plant's own (an outbox, in order, the GIL "
-                                 "released) so that a publish the middleware holds up (Fast DDS 2.14's 333 ms "
-                                 "shared-memory health check) does not hold up the tick; false: the loop "
-                                 "publishes itself", True)
+    publish_thread: bool = param("realtime: publish from a thread of the plant's own (an outbox: in order, the GIL "
+                                 "released, under SCHED_FIFO one below realtime_priority), so that a publish the "
+                                 "middleware holds up (Fast DDS 2.14's 333 ms shared-memory health check) does "
+                                 "not hold up the tick; false: the loop publishes itself", True)
     cpu_latency_us: int = param(CPU_LATENCY_HELP, 0, lo=-1, hi=10_000_000)
     untagged_from: tuple[str, ...] = param("realtime: nodes (/ns/name or name) whose untagged commands are applied "
                                            "while they are the only publishers of piezo_voltages (empty: none; "

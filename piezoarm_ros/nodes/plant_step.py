@@ -15,7 +15,7 @@ import numpy as np
 from ..core.disturbance import linearity_warning
 from ..core.modal_plant import ModalPlant
 from ..core.model import Model
-from ..ros.wire import aligned, aligned_empty
+from ..core.aligned import aligned, aligned_empty
 
 
 class PlantStep:

@@ -10,7 +10,7 @@ the full command vector ``[e (V); τ_s, τ_e (N·m)]`` the plant actually applie
 that ends at ``X_k`` (zeros at ``k = 0``; clamped values; zeros while a watchdog held them).
 This is, step for step, the ``Y`` of :func:`~piezoarm_ros.core.lqg.simulate_lqg`.
 
-The products run on 64-byte-aligned operands (:func:`~piezoarm_ros.ros.wire.aligned_empty`) and
+The products run on 64-byte-aligned operands (:func:`~piezoarm_ros.core.aligned.aligned_empty`) and
 the noise is one PCG64 stream, so a lockstep run publishes the same bytes every time.
 ``joint_states`` carries the encoder readings as its positions when the encoders are enabled
 (:meth:`PlantSensing.joint_positions`): what a lab's joint-state publisher would report.
@@ -19,10 +19,11 @@ from __future__ import annotations
 
 import numpy as np
 
+from ..core.aligned import aligned, aligned_empty
 from ..core.lqg import configured_sensors
 from ..core.model import Model
 from ..protocol import measurement_label
-from ..ros.wire import ArrayWire, aligned, aligned_empty
+from ..ros.wire import ArrayWire
 
 
 def sensors_enabled(model: Model) -> bool:

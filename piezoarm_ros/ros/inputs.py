@@ -51,7 +51,7 @@ from rclpy.qos import QoSProfile
 
 from ..errors import ConfigError
 from .rclpy_private import (CHECKED_RCLPY, PRIVATE_AVAILABLE, RCL_TAKE_AVAILABLE, RCLPY_VERSION, HandleWait,
-                            RCLError, SerializedTake, subscription)
+                            SerializedTake, subscription)
 
 INPUT_PATH_ENV = "PIEZOARM_INPUT_PATH"
 """``private``, ``private-rclpy-take`` or ``public`` (default: ``private`` on a checked rclpy, else

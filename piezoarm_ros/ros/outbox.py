@@ -23,6 +23,7 @@ from collections import deque
 from collections.abc import Callable
 from typing import Any
 
+from .libc import set_fifo_priority
 from .rclpy_private import RCLError, SerializedPublish
 
 OUTBOX_CAPACITY = 20_000
@@ -35,16 +36,20 @@ RETRY_S = 0.001
 class Outbox:
     """A queue of ``(publisher, CDR bytes)`` and the thread that publishes it.
 
-    :meth:`put` never waits. A publish that rcl refuses is retried, as
+    :meth:`put` never waits. ``priority`` (1-99; 0: normal scheduling): the thread under
+    SCHED_FIFO, below the loop's. Between two publishes it holds the GIL, which the loop needs: a
+    normally scheduled thread preempted there by another program would hold up the loop (a 64 ms
+    tick period seen with a compiler running beside an unloaded run). A publish that rcl refuses is retried, as
     :meth:`~piezoarm_ros.ros.spin.PiezoNode.publish_waiting` does, until it goes out,
     ``stopping()`` turns true or its ``give_up_s`` passes; :attr:`failure` then says why, and
     every later :meth:`put` is refused (False), so the node can end with exit code 1.
     """
 
     def __init__(self, warn: Callable[[str], None], stopping: Callable[[], bool] = lambda: False,
-                 capacity: int = OUTBOX_CAPACITY,
+                 capacity: int = OUTBOX_CAPACITY, priority: int = 0,
                  publisher: Callable[[Any], Any] = SerializedPublish) -> None:
         self._warn = warn
+        self._priority = priority
         self._stopping = stopping
         self.capacity = capacity
         self._make = publisher
@@ -107,6 +112,8 @@ class Outbox:
     # ------------------------------------------------------------------ the thread
 
     def _run(self) -> None:
+        if (refused := set_fifo_priority(self._priority)) is not None:
+            self._warn(f"outbox: {refused}; its thread runs with normal scheduling")
         queue = self._queue
         while not self._closing:
             self._wake.wait()

@@ -80,13 +80,13 @@ class PiezoNode(Node):
         self.outbox: Outbox | None = None
         """Where :meth:`publish_waiting` hands its messages once :meth:`start_outbox` was called."""
 
-    def start_outbox(self) -> None:
+    def start_outbox(self, priority: int = 0) -> None:
         """From now on :meth:`publish_waiting` queues CDR bytes to an :class:`~.outbox.Outbox`
-        (published by a thread of its own, in order) instead of publishing in the caller's
-        thread. Call it from a normally scheduled thread: the outbox's thread is not real-time."""
+        (published by a thread of its own, in order, under SCHED_FIFO at ``priority`` when it
+        is > 0) instead of publishing in the caller's thread."""
         if self.outbox is None:
             self.outbox = Outbox(lambda text: self.get_logger().warning(text),
-                                 stopping=lambda: self.stop_signal is not None)
+                                 stopping=lambda: self.stop_signal is not None, priority=priority)
 
     def flush_outbox(self, timeout_s: float = OUTBOX_FLUSH_S) -> None:
         """Wait until the outbox (if any) has sent what is queued; a warning if it could not."""

@@ -4,8 +4,8 @@ The nodes publish and take the per-step messages as raw CDR (:class:`ArrayWire`,
 :class:`JointStateWire`, :class:`ClockWire`): built once, filled in place, zero padding, so
 equal values give equal bytes on every run. The step tag itself is
 :mod:`piezoarm_ros.protocol` (ROS-free, shared with the bag analysis). The matrix-vector
-operands live in 64-byte-aligned buffers (:func:`aligned_empty`) so that a lockstep run is the
-same bytes on every run.
+operands live in 64-byte-aligned buffers (:func:`~piezoarm_ros.core.aligned.aligned_empty`) so
+that a lockstep run is the same bytes on every run.
 """
 from __future__ import annotations
 
@@ -21,33 +21,11 @@ from std_msgs.msg import Float64MultiArray, MultiArrayDimension
 from ..errors import MessageError
 from ..protocol import MALFORMED, STEP_DIGITS, STEP_PREFIX, format_step, step_of
 
-__all__ = ["ALIGN_BYTES", "ArrayWire", "ClockWire", "JointStateWire", "aligned", "aligned_empty", "as_doubles",
+__all__ = ["ArrayWire", "ClockWire", "JointStateWire", "as_doubles",
            "check_vector", "float_array", "set_step", "stamp", "step_of"]
 
-ALIGN_BYTES = 64
 LABEL_SLACK_BYTES = 4096
 """Bytes beyond a layout's own length that :attr:`ArrayWire.max_bytes` allows (other labels)."""
-
-
-def aligned_empty(shape: int | tuple[int, ...]) -> np.ndarray:
-    """An uninitialised float64 array whose data start on a 64-byte boundary.
-
-    BLAS kernels pick their vector path by the alignment of their operands, so the last bit of
-    ``A @ x`` can depend on where ``x`` happens to lie in memory. The nodes keep every operand
-    of their matrix-vector products in such buffers, so that a lockstep run gives the same
-    bytes on every run.
-    """
-    count = int(np.prod(shape))
-    raw = np.empty(count * 8 + ALIGN_BYTES, dtype=np.uint8)
-    start = (-raw.ctypes.data) % ALIGN_BYTES
-    return raw[start : start + count * 8].view(np.float64).reshape(shape)
-
-
-def aligned(a: np.ndarray) -> np.ndarray:
-    """A 64-byte-aligned C-contiguous float64 copy of ``a`` (see :func:`aligned_empty`)."""
-    out = aligned_empty(np.shape(a))
-    out[...] = a
-    return out
 
 
 def as_doubles(x: np.ndarray) -> array.array:
