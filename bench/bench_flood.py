@@ -7,7 +7,7 @@ default, and under normal scheduling) and each input path given (``--paths priva
 the nodes' take through rcl into a reused buffer, the default, against rclpy's take).
 
 Run: ``python bench/bench_flood.py [--seconds 4] [--repeat 2] [--priorities 50,0] [--paths private]
-[--publish-thread on,off] [--loads 0,1,2,3] [--bags DIR] [--settle 15] [--interface ADDR] [--write FILE]`` (``--bags /dev/shm``: the bags in memory, so that a
+[--publish-thread on,off] [--loads 0,1,2,3] [--middleware-priority 40] [--bags DIR] [--settle 15] [--interface ADDR] [--write FILE]`` (``--bags /dev/shm``: the bags in memory, so that a
 run's disk writeback does not fall into the next one). ``--settle`` s pass idle before every
 run: a run started right after an 8 MB run had a 40 ms stall, one started 15 s later none
 (``RESULTS_flood.md``, session 8). ``--interface 127.0.0.1``: the run's nodes on UDP only (no shared
@@ -142,7 +142,8 @@ def _visitors(every_s: float, stop: threading.Event, sent: list[int]) -> None:
 
 
 def one_run(load: tuple[Any, Any] | None, seconds: float, out: Path, priority: int,
-            path: str = "private", network: Network = LOOPBACK, publish_thread: bool = True) -> dict[str, float]:
+            path: str = "private", network: Network = LOOPBACK, publish_thread: bool = True,
+            middleware_priority: int = 0) -> dict[str, float]:
     stop, sent = threading.Event(), [0]
     thread = None
     os.environ[INPUT_PATH_ENV] = path  # the node processes inherit it
@@ -152,7 +153,8 @@ def one_run(load: tuple[Any, Any] | None, seconds: float, out: Path, priority: i
         thread.start()
     try:
         run_sim(CONFIG, out, duration_s=seconds, mode="realtime", log=None, timeout_s=seconds * 10 + 60,
-                params={"plant": {"realtime_priority": priority, "publish_thread": publish_thread}}, network=network)
+                params={"plant": {"realtime_priority": priority, "publish_thread": publish_thread,
+                                   "middleware_priority": middleware_priority if priority else 0}}, network=network)
     finally:
         stop.set()
         if thread is not None:
@@ -179,6 +181,8 @@ def main() -> int:
     ap.add_argument("--loads", default="0,1,2,3",
                     help="which loads, by index, comma-separated (0 must be among them): "
                     + ", ".join(f"{i} {name}" for i, name in enumerate(LOADS)))
+    ap.add_argument("--middleware-priority", type=int, default=0,
+                    help="the plant's middleware_priority (its reception threads under SCHED_FIFO; 0: as they are)")
     ap.add_argument("--bags", type=Path, default=None, help="directory for the runs' bags (default: the system's temp)")
     ap.add_argument("--settle", type=float, default=15.0, help="idle seconds before every run")
     ap.add_argument("--interface", default=None, help="DDS on this address, UDP only (default: loopback, SHM and UDP)")
@@ -203,7 +207,7 @@ def main() -> int:
                     out = Path(tmp) / f"r{rep}_{prio}_{path}_{thread}_{i}"
                     time.sleep(args.settle)
                     runs = results[prio, path, thread, name]
-                    runs.append(one_run(load, args.seconds, out, prio, path, network, thread))
+                    runs.append(one_run(load, args.seconds, out, prio, path, network, thread, args.middleware_priority))
                     print(prio, path, thread, name, runs[-1], flush=True)
                     for f in out.glob("*.mcap"):  # the numbers are read: the 8 MB runs' bags need not stay
                         f.unlink()
@@ -212,7 +216,8 @@ def main() -> int:
              f"Python {platform.python_version()}; load average at start {load_avg}.",
              f"Realtime `piezoarm sim` at 1 kHz for {args.seconds:g} s, recording "
              f"(bags in {args.bags or tempfile.gettempdir()}, {args.settle:g} s idle before each run, "
-             f"{'shared memory and UDP on loopback' if args.interface is None else 'UDP only on ' + args.interface}); "
+             f"{'shared memory and UDP on loopback' if args.interface is None else 'UDP only on ' + args.interface}"
+             f"{f', plant middleware_priority {args.middleware_priority}' if args.middleware_priority else ''}); "
              f"{args.repeat} interleaved repetitions.", "",
              "| plant `realtime_priority` | input path | `publish_thread` | load | longest tick period, µs (each) | "
              "ratio to the unloaded run of the same variant and repetition (each) | p99 period, µs | ticks on time | "
