@@ -77,7 +77,7 @@ def _takes(path: str, seconds: float) -> list[float]:
     try:
         node = Node("taker", context=ctx)
         sub = DirectSubscription(node, Float64MultiArray, "big", stream_qos("realtime", depth=1),
-                                 lambda data: sizes.append(len(data)), rcl_take=path == "private", max_bytes=1000)
+                                 lambda data: sizes.append(len(data)), path=path, max_bytes=1000)
         wait = HandleWait(ctx)
         times: list[float] = []
         end = time.monotonic() + seconds

@@ -177,3 +177,69 @@ def test_a_node_publishing_through_its_outbox(ros_context: Any) -> None:
     executor.shutdown()
     reader.destroy_node()
     node.destroy_node()
+
+
+def test_the_tick_keeps_time_while_a_publish_is_held_up(ros_context: Any, monkeypatch: pytest.MonkeyPatch) -> None:
+    """A realtime plant whose 200th publish is held for 1 s (as Fast DDS's health check holds
+    one for 333 ms): the loop's longest tick period stays far below it, the outbox reports the
+    wait, and every tip_state message still arrives, in step order."""
+    from conftest import TESTBED
+    from rclpy.parameter import Parameter
+
+    from piezoarm_ros.nodes.plant import Plant
+    from piezoarm_ros.ros.spin import make_executor
+    from piezoarm_ros.protocol import TIP_LABEL
+    from piezoarm_ros.ros.wire import ArrayWire
+
+    held_s, steps = 1.0, 1500
+    count = [0]
+
+    class _Slow(SerializedPublish):
+        def publish(self, data: bytes) -> None:
+            count[0] += 1
+            if count[0] == 200:
+                time.sleep(held_s)  # releases the GIL, as the held rcl call does
+            super().publish(data)
+
+    # realtime_priority 0: the loop runs in the test's own thread under normal scheduling
+    values = {"config": str(TESTBED), "mode": "realtime", "settle_s": 0.0, "realtime_priority": 0,
+              "duration_s": steps * 1e-3, "marker_rate_hz": 0.0}
+    plant = Plant(context=ros_context, parameter_overrides=[Parameter(k, value=v) for k, v in values.items()])
+    start = plant.start_outbox
+
+    def start_slow(priority: int = 0) -> None:
+        start(priority)
+        assert plant.outbox is not None
+        plant.outbox._make = _Slow
+
+    monkeypatch.setattr(plant, "start_outbox", start_slow)
+    ctrl = Node("controller", namespace="/piezoarm", context=ros_context)
+    ctrl.create_publisher(Float64MultiArray, "piezo_voltages", stream_qos("realtime"))  # silent: watchdog, zero volts
+    ctrl.create_subscription(Float64MultiArray, "state", lambda _msg: None,
+                             stream_qos("realtime", subscriber_newest=True), raw=True)
+    tips: list[bytes] = []
+    ctrl.create_subscription(Float64MultiArray, "tip_state", tips.append, stream_qos("lockstep"), raw=True)
+    ex = make_executor(ros_context)
+    ex.add_node(plant)
+    ex.add_node(ctrl)
+    end = time.monotonic() + 120
+    while plant.exit_code is None:
+        assert time.monotonic() < end, "the plant did not finish"
+        plant.spin_pass(ex)
+    assert plant.exit_code == 0 and plant.k == steps
+    plant.flush_outbox(10.0)  # the last /diagnostics, queued after the others
+    d = plant.diagnostics_values()
+    assert d["publish_thread"] is True
+    assert float(d["outbox_longest_publish_us"]) >= held_s * 1e6
+    assert float(d["period_max_us"]) < held_s * 1e6 / 2, d["period_max_us"]
+    assert d["outbox_dropped"] == 0 and d["outbox_queued"] == 0
+    end = time.monotonic() + 30
+    while len(tips) < steps + 1:
+        assert time.monotonic() < end, f"{len(tips)} of {steps + 1} tip_state messages arrived"
+        ex.spin_once(timeout_sec=0.05)
+    wire = ArrayWire(TIP_LABEL, 6)
+    assert [wire.decode(t)[0] for t in tips] == list(range(steps + 1))
+    plant.close()
+    ex.shutdown()
+    ctrl.destroy_node()
+    plant.destroy_node()

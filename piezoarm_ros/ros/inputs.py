@@ -99,15 +99,19 @@ class DirectSubscription:
     """A raw subscription of a node that its spin loop takes from itself (see the module docstring)."""
 
     def __init__(self, node: Node, msg_type: type, topic: str, qos: QoSProfile,
-                 callback: Callable[..., None], *, with_info: bool = False, public: bool = False,
-                 rcl_take: bool = True, max_bytes: int | None = None) -> None:
+                 callback: Callable[..., None], *, with_info: bool = False, path: str = "private",
+                 max_bytes: int | None = None) -> None:
+        """``path``: one of :data:`INPUT_PATHS` (the rcl take on ``private``, rclpy's take on
+        ``private-rclpy-take``, the node's executor on ``public``)."""
+        if path not in INPUT_PATHS:
+            raise ValueError(f"input path {path!r} (allowed: {', '.join(INPUT_PATHS)})")
         self.msg_type = msg_type
         self.max_bytes = max_bytes if max_bytes is not None else 1 << 62
         """Longer messages reach the callback as :class:`Withheld` on the rcl take (the public path
         and rclpy's take copy them whole: the callback checks the length itself)."""
         self.callback = callback
         self.with_info = with_info
-        self.public = public
+        self.public = path == "public"
         self.arrived = 0
         """Messages handed to the callback so far (the public path counts what the executor delivered)."""
         self.dropped = 0
@@ -118,14 +122,14 @@ class DirectSubscription:
         self._last_by_gid: dict[bytes, int] = {}
         self._publishers = 0
         self._rcl: SerializedTake | None = None
-        if public:
+        if self.public:
             self.handle = node.create_subscription(msg_type, topic, self._deliver_with_info, qos, raw=True)
             self.topic_name: str = self.handle.topic_name
             self._node = node
             return
         self.handle = subscription(node, msg_type, topic, qos)
         self.topic_name = self.handle.get_topic_name()
-        self._rcl = SerializedTake(self.handle) if rcl_take and RCL_TAKE_AVAILABLE else None
+        self._rcl = SerializedTake(self.handle) if path == "private" and RCL_TAKE_AVAILABLE else None
 
     def _count_gap(self, info: Any) -> None:
         seq = info.get(SEQUENCE_KEY) if isinstance(info, dict) else None
@@ -227,8 +231,7 @@ class DirectInputs:
 
     def subscribe(self, node: Node, msg_type: type, topic: str, qos: QoSProfile, callback: Callable[..., None],
                   *, with_info: bool = False, max_bytes: int | None = None) -> DirectSubscription:
-        sub = DirectSubscription(node, msg_type, topic, qos, callback, with_info=with_info,
-                                 public=self.path == "public", rcl_take=self.path == "private",
+        sub = DirectSubscription(node, msg_type, topic, qos, callback, with_info=with_info, path=self.path,
                                  max_bytes=max_bytes)
         self._subs.append(sub)
         return sub
