@@ -27,6 +27,7 @@ plant's own histograms from its last ``/diagnostics`` in the bag.
 from __future__ import annotations
 
 import argparse
+import math
 import os
 import platform
 import statistics
@@ -141,6 +142,14 @@ def _visitors(every_s: float, stop: threading.Event, sent: list[int]) -> None:
             rclpy.try_shutdown(context=ctx)
 
 
+def _steal_ms() -> list[float]:
+    """Per CPU, the time the hypervisor took from it so far (``steal`` in ``/proc/stat``, ms)."""
+    tick_ms = 1000 / os.sysconf("SC_CLK_TCK")
+    rows = [line.split() for line in Path("/proc/stat").read_text().splitlines()
+            if line.startswith("cpu") and line[3:4].isdigit()]
+    return [int(row[8]) * tick_ms for row in rows if len(row) > 8]
+
+
 def one_run(load: tuple[Any, Any] | None, seconds: float, out: Path, priority: int,
             path: str = "private", network: Network = LOOPBACK, publish_thread: bool = True,
             middleware_priority: int = 0) -> dict[str, float]:
@@ -151,6 +160,7 @@ def one_run(load: tuple[Any, Any] | None, seconds: float, out: Path, priority: i
         target, args = (_visitors, load[1:]) if load[0] == "visitors" else (_flooder, load)
         thread = threading.Thread(target=target, args=(*args, stop, sent), daemon=True)
         thread.start()
+    steal0 = _steal_ms()
     try:
         run_sim(CONFIG, out, duration_s=seconds, mode="realtime", log=None, timeout_s=seconds * 10 + 60,
                 params={"plant": {"realtime_priority": priority, "publish_thread": publish_thread,
@@ -159,13 +169,14 @@ def one_run(load: tuple[Any, Any] | None, seconds: float, out: Path, priority: i
         stop.set()
         if thread is not None:
             thread.join(timeout=30)
+    steal = max((b - a for a, b in zip(steal0, _steal_ms())), default=math.nan)
     d = last_status(out, ": plant")
     return {"period_max_us": float(d["period_max_us"]), "period_p99_us": float(d["period_p99_us"]),
             "on_time": float(d["ticks_on_time_fraction"]), "overruns": float(d["overruns"]),
             "received": float(d["commands_received"]), "rejected": float(d["commands_rejected"]),
             "dropped": float(d["commands_dropped"]), "sent": float(sent[0]),
             "longest_publish_us": float(d.get("outbox_longest_publish_us", "nan")),
-            "outbox_dropped": float(d.get("outbox_dropped", "nan"))}
+            "outbox_dropped": float(d.get("outbox_dropped", "nan")), "steal_ms": steal}
 
 
 def main() -> int:
@@ -221,23 +232,26 @@ def main() -> int:
              f"{args.repeat} interleaved repetitions.", "",
              "| plant `realtime_priority` | input path | `publish_thread` | load | longest tick period, µs (each) | "
              "ratio to the unloaded run of the same variant and repetition (each) | p99 period, µs | ticks on time | "
-             "longest publish, µs (each) | sent / received / rejected / dropped (last repetition) |",
-             "|---|---|---|---|---|---|---|---|---|---|"]
+             "longest publish, µs (each) | steal, ms (each) | sent / received / rejected / dropped (last repetition) |",
+             "|---|---|---|---|---|---|---|---|---|---|---|"]
     for (prio, path, thread, name), runs in results.items():
         base = [r["period_max_us"] for r in results[prio, path, thread, "unloaded"]]
         ratios = [r["period_max_us"] / b for r, b in zip(runs, base)]
         last = runs[-1]
         each = ", ".join(f"{r['period_max_us']:.0f}" for r in runs)
         publish = ", ".join(f"{r['longest_publish_us']:.0f}" for r in runs) if thread else "(the loop's)"
+        steal = ", ".join(f"{r['steal_ms']:.0f}" for r in runs)
         lines.append(f"| {prio if prio else '0 (normal scheduling)'} | {path} | {'on' if thread else 'off'} | {name} | "
                      f"{each} | **{max(ratios):.2f}** max ({', '.join(f'{x:.2f}' for x in ratios)}) | "
                      f"{statistics.median(r['period_p99_us'] for r in runs):.0f} | "
-                     f"{statistics.median(r['on_time'] for r in runs):.3f} | {publish} | "
+                     f"{statistics.median(r['on_time'] for r in runs):.3f} | {publish} | {steal} | "
                      f"{last['sent']:.0f} / {last['received']:.0f} / {last['rejected']:.0f} / {last['dropped']:.0f} |")
     lines += ["", "Target: the longest tick period under each load ≤ 2x the unloaded run's (issue 14.5). "
               "`longest publish`: the plant's outbox's longest single publish (`outbox_longest_publish_us`), "
               "the middleware's stall that its thread waited out instead of the loop. "
-              "`sent` for the visiting subscribers: how many joined. "
+              "`sent` for the visiting subscribers: how many joined. `steal`: the most time the "
+              "hypervisor took from one of the VM's CPUs from the start of `piezoarm sim` to its end (`/proc/stat`); a long tick "
+              "period in a run with much of it is the host's, not the stack's. "
               "`dropped`: commands that never reached the plant's callback, from the gaps in each "
               "publisher's sequence numbers (overwritten in the depth-1 reader, or lost on the way: a "
               "fragmented 8 MB sample not received whole); per publisher on `private`, on the other paths "
