@@ -42,7 +42,7 @@ from ..core.arm import JOINT_NAMES
 from ..core.runlimits import check_steps
 from . import PLANT_RUNNING, announce_ready
 from .commands import CommandStream, CommandStreams
-from .plant_diagnostics import ON_TIME_US, PlantDiagnostics, RoundTrips
+from .plant_diagnostics import PlantDiagnostics, RoundTrips
 from .plant_params import DEFAULT_TIMEOUT_S, PlantParams
 from .plant_step import PlantStep
 from .sensing import PlantSensing, sensors_enabled
@@ -382,20 +382,7 @@ class Plant(PlantDiagnostics, PiezoNode):
         self._publish_diagnostics()
         if self.params.run_report:
             run_report(self.params.run_report, self.wall_figures())
-        self.finish(0, f"finished: {self.k} steps ({self.k * self.dt:g} s simulated) in {self.wall_s:.3f} s wall "
-                       f"({self.k / max(self.wall_s, 1e-9):.0f} steps/s), "
-                       f"{self.commands.accepted} commands accepted, {self.faults.total()} rejected, "
-                       f"{self.commands.clamped} clamped"
-                       + (f"; joint torques: {self.streams.torques.gate.accepted} accepted, "
-                          f"{self.streams.torques.gate.faults.total()} rejected, {self.streams.torques.gate.clamped} "
-                          f"clamped" if self.streams.torques is not None else "")
-                       + (f"; realtime: {self.commands.late} late, overruns {self.overruns}, watchdog trips "
-                          f"{self.watchdog_trips}, on time (<= {ON_TIME_US:g} us) "
-                          f"{100 * self.lateness_us.fraction_at_most(ON_TIME_US):.2f}%, period p50/p99/max "
-                          f"{self.period_us.percentile(50):.0f}/{self.period_us.percentile(99):.0f}/"
-                          f"{self.period_us.max_us:.0f} us, round trip p50/p99 {self.round_trips.taken_us.percentile(50):.0f}/"
-                          f"{self.round_trips.taken_us.percentile(99):.0f} us (at arrival p50 "
-                          f"{self.round_trips.arrival_us.percentile(50):.0f} us)" if self.params.mode == "realtime" else ""))
+        self.finish(0, self.finish_line())
 
 
 def main(args: list[str] | None = None) -> int:

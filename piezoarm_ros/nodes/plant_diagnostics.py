@@ -79,6 +79,27 @@ class PlantDiagnostics:
         return {"mode": self.params.mode, "steps": self.k, "sim_time_s": self.k * self.dt, "run_wall_s": wall,
                 "steps_per_s": self.k / wall if wall > 0 else math.nan, **self.round_trips.figures()}
 
+    def finish_line(self) -> str:
+        """The plant's last console line: steps, wall time, the commands' fate and, in realtime,
+        the loop's timing and round trips."""
+        line = (f"finished: {self.k} steps ({self.k * self.dt:g} s simulated) in {self.wall_s:.3f} s wall "
+                f"({self.k / max(self.wall_s, 1e-9):.0f} steps/s), "
+                f"{self.commands.accepted} commands accepted, {self.faults.total()} rejected, "
+                f"{self.commands.clamped} clamped")
+        if self.streams.torques is not None:
+            gate = self.streams.torques.gate
+            line += f"; joint torques: {gate.accepted} accepted, {gate.faults.total()} rejected, {gate.clamped} clamped"
+        if self.params.mode == "realtime":
+            taken = self.round_trips.taken_us
+            line += (f"; realtime: {self.commands.late} late, overruns {self.overruns}, watchdog trips "
+                     f"{self.watchdog_trips}, on time (<= {ON_TIME_US:g} us) "
+                     f"{100 * self.lateness_us.fraction_at_most(ON_TIME_US):.2f}%, period p50/p99/max "
+                     f"{self.period_us.percentile(50):.0f}/{self.period_us.percentile(99):.0f}/"
+                     f"{self.period_us.max_us:.0f} us, round trip p50/p99 {taken.percentile(50):.0f}/"
+                     f"{taken.percentile(99):.0f} us (at arrival p50 "
+                     f"{self.round_trips.arrival_us.percentile(50):.0f} us)")
+        return line
+
     def diagnostics_values(self) -> dict[str, object]:
         """Everything ``/diagnostics`` reports, by key (times in µs)."""
         values: dict[str, object] = {
