@@ -7,7 +7,7 @@ default, and under normal scheduling) and each input path given (``--paths priva
 the nodes' take through rcl into a reused buffer, the default, against rclpy's take).
 
 Run: ``python bench/bench_flood.py [--seconds 4] [--repeat 2] [--priorities 50,0] [--paths private]
-[--publish-thread on,off] [--loads 0,1,2,3] [--middleware-priority 40] [--bags DIR] [--settle 15] [--interface ADDR] [--write FILE]`` (``--bags /dev/shm``: the bags in memory, so that a
+[--publish-thread on,off] [--loads 0,1,2,3] [--middleware-priority 40] [--visit-every 0.5] [--bags DIR] [--settle 15] [--interface ADDR] [--write FILE]`` (``--bags /dev/shm``: the bags in memory, so that a
 run's disk writeback does not fall into the next one). ``--settle`` s pass idle before every
 run: a run started right after an 8 MB run had a 40 ms stall, one started 15 s later none
 (``RESULTS_flood.md``, session 8). ``--interface 127.0.0.1``: the run's nodes on UDP only (no shared
@@ -194,6 +194,8 @@ def main() -> int:
                     + ", ".join(f"{i} {name}" for i, name in enumerate(LOADS)))
     ap.add_argument("--middleware-priority", type=int, default=0,
                     help="the plant's middleware_priority (its reception threads under SCHED_FIFO; 0: as they are)")
+    ap.add_argument("--visit-every", type=float, default=None,
+                    help="seconds between two visiting subscribers (default 0.5)")
     ap.add_argument("--bags", type=Path, default=None, help="directory for the runs' bags (default: the system's temp)")
     ap.add_argument("--settle", type=float, default=15.0, help="idle seconds before every run")
     ap.add_argument("--interface", default=None, help="DDS on this address, UDP only (default: loopback, SHM and UDP)")
@@ -203,8 +205,13 @@ def main() -> int:
     priorities = [int(p) for p in args.priorities.split(",")]
     paths = args.paths.split(",")
     threads = [{"on": True, "off": False}[t] for t in args.publish_thread.split(",")]
-    names = list(LOADS)
-    loads = {names[int(i)]: LOADS[names[int(i)]] for i in args.loads.split(",")}
+    catalogue = dict(LOADS)
+    if args.visit_every is not None:
+        catalogue = {(f"a subscriber joins every {args.visit_every:g} s" if value and value[0] == "visitors" else name):
+                     (("visitors", args.visit_every) if value and value[0] == "visitors" else value)
+                     for name, value in LOADS.items()}
+    names = list(catalogue)
+    loads = {names[int(i)]: catalogue[names[int(i)]] for i in args.loads.split(",")}
     if "unloaded" not in loads:
         ap.error("--loads: 0 (unloaded), the denominator, must be among them")
     load_avg = " ".join(f"{v:.2f}" for v in os.getloadavg())
