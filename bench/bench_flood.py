@@ -150,6 +150,36 @@ def _steal_ms() -> list[float]:
     return [int(row[8]) * tick_ms for row in rows if len(row) > 8]
 
 
+class StealBursts:
+    """Samples every CPU's steal (``/proc/stat``) every 2 ms while the ``with`` block runs:
+    :attr:`burst_ms` is the most the hypervisor took from one CPU within any 100 ms, the size
+    of the longest tick period it alone can explain."""
+
+    WINDOW_S, EVERY_S = 0.1, 0.002
+
+    def __enter__(self) -> "StealBursts":
+        self._stop = threading.Event()
+        self.burst_ms = 0.0
+        self._thread = threading.Thread(target=self._run, daemon=True)
+        self._thread.start()
+        return self
+
+    def __exit__(self, *exc: object) -> None:
+        self._stop.set()
+        self._thread.join(timeout=5)
+
+    def _run(self) -> None:
+        samples: list[tuple[float, list[float]]] = []
+        while not self._stop.is_set():
+            now, steal = time.monotonic(), _steal_ms()
+            samples.append((now, steal))
+            while samples and samples[0][0] < now - self.WINDOW_S:
+                samples.pop(0)
+            first = samples[0][1]
+            self.burst_ms = max(self.burst_ms, *(b - a for a, b in zip(first, steal)))
+            time.sleep(self.EVERY_S)
+
+
 def one_run(load: tuple[Any, Any] | None, seconds: float, out: Path, priority: int,
             path: str = "private", network: Network = LOOPBACK, publish_thread: bool = True,
             middleware_priority: int = 0) -> dict[str, float]:
@@ -161,14 +191,16 @@ def one_run(load: tuple[Any, Any] | None, seconds: float, out: Path, priority: i
         thread = threading.Thread(target=target, args=(*args, stop, sent), daemon=True)
         thread.start()
     steal0 = _steal_ms()
-    try:
-        run_sim(CONFIG, out, duration_s=seconds, mode="realtime", log=None, timeout_s=seconds * 10 + 60,
-                params={"plant": {"realtime_priority": priority, "publish_thread": publish_thread,
-                                   "middleware_priority": middleware_priority if priority else 0}}, network=network)
-    finally:
-        stop.set()
-        if thread is not None:
-            thread.join(timeout=30)
+    plant = {"realtime_priority": priority, "publish_thread": publish_thread,
+             "middleware_priority": middleware_priority if priority else 0}
+    with StealBursts() as bursts:
+        try:
+            run_sim(CONFIG, out, duration_s=seconds, mode="realtime", log=None, timeout_s=seconds * 10 + 60,
+                    params={"plant": plant}, network=network)
+        finally:
+            stop.set()
+            if thread is not None:
+                thread.join(timeout=30)
     steal = max((b - a for a, b in zip(steal0, _steal_ms())), default=math.nan)
     d = last_status(out, ": plant")
     return {"period_max_us": float(d["period_max_us"]), "period_p99_us": float(d["period_p99_us"]),
@@ -176,7 +208,8 @@ def one_run(load: tuple[Any, Any] | None, seconds: float, out: Path, priority: i
             "received": float(d["commands_received"]), "rejected": float(d["commands_rejected"]),
             "dropped": float(d["commands_dropped"]), "sent": float(sent[0]),
             "longest_publish_us": float(d.get("outbox_longest_publish_us", "nan")),
-            "outbox_dropped": float(d.get("outbox_dropped", "nan")), "steal_ms": steal}
+            "outbox_dropped": float(d.get("outbox_dropped", "nan")), "steal_ms": steal,
+            "steal_burst_ms": bursts.burst_ms}
 
 
 def main() -> int:
@@ -239,7 +272,7 @@ def main() -> int:
              f"{args.repeat} interleaved repetitions.", "",
              "| plant `realtime_priority` | input path | `publish_thread` | load | longest tick period, µs (each) | "
              "ratio to the unloaded run of the same variant and repetition (each) | p99 period, µs | ticks on time | "
-             "longest publish, µs (each) | steal, ms (each) | sent / received / rejected / dropped (last repetition) |",
+             "longest publish, µs (each) | steal, ms (each; in brackets the most within 100 ms) | sent / received / rejected / dropped (last repetition) |",
              "|---|---|---|---|---|---|---|---|---|---|---|"]
     for (prio, path, thread, name), runs in results.items():
         base = [r["period_max_us"] for r in results[prio, path, thread, "unloaded"]]
@@ -247,7 +280,7 @@ def main() -> int:
         last = runs[-1]
         each = ", ".join(f"{r['period_max_us']:.0f}" for r in runs)
         publish = ", ".join(f"{r['longest_publish_us']:.0f}" for r in runs) if thread else "(the loop's)"
-        steal = ", ".join(f"{r['steal_ms']:.0f}" for r in runs)
+        steal = ", ".join(f"{r['steal_ms']:.0f} ({r['steal_burst_ms']:.0f})" for r in runs)
         lines.append(f"| {prio if prio else '0 (normal scheduling)'} | {path} | {'on' if thread else 'off'} | {name} | "
                      f"{each} | **{max(ratios):.2f}** max ({', '.join(f'{x:.2f}' for x in ratios)}) | "
                      f"{statistics.median(r['period_p99_us'] for r in runs):.0f} | "
@@ -257,7 +290,8 @@ def main() -> int:
               "`longest publish`: the plant's outbox's longest single publish (`outbox_longest_publish_us`), "
               "the middleware's stall that its thread waited out instead of the loop. "
               "`sent` for the visiting subscribers: how many joined. `steal`: the most time the "
-              "hypervisor took from one of the VM's CPUs from the start of `piezoarm sim` to its end (`/proc/stat`); a long tick "
+              "hypervisor took from one of the VM's CPUs from the start of `piezoarm sim` to its end (`/proc/stat`), in brackets the most it took within any 100 ms (sampled every 2 ms, counted in "
+              "10 ms jiffies); a long tick "
               "period in a run with much of it is the host's, not the stack's. "
               "`dropped`: commands that never reached the plant's callback, from the gaps in each "
               "publisher's sequence numbers (overwritten in the depth-1 reader, or lost on the way: a "
