@@ -140,9 +140,15 @@ def test_rcl_publish_releases_the_gil() -> None:
     assert rclpy_private._RCL[0]._flags_ & ctypes._FUNCFLAG_PYTHONAPI  # the take, for contrast
 
 
-def test_a_node_publishing_through_its_outbox(ros_context: Any) -> None:
+@pytest.mark.parametrize("through", ["rcl", "rclpy"])
+def test_a_node_publishing_through_its_outbox(ros_context: Any, monkeypatch: pytest.MonkeyPatch, through: str) -> None:
     """PiezoNode.publish_waiting with an outbox: every message arrives, in order, with the bytes
-    given (read back by rclpy's deserializer), and the node's published counts add up."""
+    given (read back by rclpy's deserializer), and the node's published counts add up; through
+    rcl's serialized publish and through the fallback, rclpy's publish."""
+    if through == "rclpy":
+        monkeypatch.setattr(rclpy_private, "_PUBLISH", None)
+    elif not RCL_PUBLISH_AVAILABLE:
+        pytest.skip("rcl's serialized publish is not available here")
     node = PiezoNode("outboxed", namespace="/outbox_test", context=ros_context)
     reader = Node("reader", context=ros_context)
     got: list[bytes] = []
@@ -155,7 +161,8 @@ def test_a_node_publishing_through_its_outbox(ros_context: Any) -> None:
         time.sleep(0.01)
     node.start_outbox()
     assert node.outbox is not None
-    assert isinstance(node.outbox._make(pub), SerializedPublish)
+    sender = node.outbox._make(pub)
+    assert isinstance(sender, SerializedPublish) and sender.releases_gil == (through == "rcl")
     sent = [zero_padded(TYPE, Float64MultiArray(data=[float(i), -1.5e300])) for i in range(200)]
     for data in sent:
         assert node.publish_waiting(pub, data)

@@ -1,7 +1,7 @@
 """The one place that touches rclpy's private C extension, behind a version guard.
 
 ``rclpy.impl.implementation_singleton`` is not rclpy's public API and may change in any release.
-Three things use it, each only through this module and each with a public fallback:
+What uses it, each only through this module and each with a public fallback:
 
 - rcl subscriptions that no executor sees and an rcl wait set over them (:func:`subscription`,
   :class:`HandleWait`): the nodes' ``private`` input path (:mod:`piezoarm_ros.ros.inputs`,

@@ -213,7 +213,6 @@ class PiezoNode(Node):
             if not ok:
                 self.get_logger().warning(f"{pub.topic_name}: not every subscriber acknowledged the last messages")
 
-
     def _close_outbox(self) -> None:
         """Send what the outbox holds (at most :data:`OUTBOX_FLUSH_S`) and end its thread; later
         publishes go out directly."""
