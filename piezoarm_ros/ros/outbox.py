@@ -17,6 +17,7 @@ queues about 2,500 of the plant's messages against a capacity of :data:`OUTBOX_C
 """
 from __future__ import annotations
 
+import math
 import threading
 import time
 from collections import deque
@@ -66,6 +67,7 @@ class Outbox:
         self.longest_publish_s = 0.0
         self.deepest = 0
         self.failure: str | None = None
+        self._next_warning = -math.inf
         self._thread = threading.Thread(target=self._run, name="piezoarm-outbox", daemon=True)
         self._thread.start()
 
@@ -130,23 +132,40 @@ class Outbox:
         if sender is None:
             sender = self._publishers[pub] = self._make(pub)
         start = time.perf_counter()
-        warned = -1.0
-        while True:
-            try:
-                sender.publish(data)
-                break
-            except RCLError as exc:
-                waited = time.perf_counter() - start
-                if self._stopping() or waited > give_up_s:
-                    self.failure = f"{pub.topic_name}: cannot publish for {waited:.1f} s ({exc}); giving up"
-                    return False
-                if waited - warned >= 1.0:
-                    warned = waited
-                    self._warn(f"{pub.topic_name}: publishing blocked ({exc}): a reliable subscriber stopped "
-                               f"acknowledging (a killed recorder?); retrying")
-                time.sleep(RETRY_S)
+        self.failure = publish_retrying(lambda: sender.publish(data), pub.topic_name, give_up_s, self._stopping,
+                                        self._warn_retry, pause_s=RETRY_S)
+        if self.failure is not None:
+            return False
         took = time.perf_counter() - start
         if took > self.longest_publish_s:
             self.longest_publish_s = took
         self.published[pub] = self.published.get(pub, 0) + 1
         return True
+
+    def _warn_retry(self, text: str) -> None:
+        """Warn at most once a second, whichever message is being retried."""
+        now = time.monotonic()
+        if now >= self._next_warning:
+            self._next_warning = now + 1.0
+            self._warn(text)
+
+
+def publish_retrying(publish: Callable[[], None], topic: str, give_up_s: float, stopping: Callable[[], bool],
+                     warn: Callable[[str], None], pause_s: float = 0.0) -> str | None:
+    """Call ``publish`` until rcl takes the message: None then, or the one line why not once
+    ``stopping()`` is true or ``give_up_s`` passed. A refusal (a full KEEP_ALL history: a reliable
+    reader stopped acknowledging) is told to ``warn`` each time (the caller throttles) and retried
+    after ``pause_s``."""
+    start = time.perf_counter()
+    while True:
+        try:
+            publish()
+            return None
+        except RCLError as exc:
+            waited = time.perf_counter() - start
+            if stopping() or waited > give_up_s:
+                return f"{topic}: cannot publish for {waited:.1f} s ({exc}); giving up"
+            warn(f"{topic}: publishing blocked ({exc}): a reliable subscriber stopped acknowledging "
+                 f"(a killed recorder?); retrying")
+            if pause_s:
+                time.sleep(pause_s)

@@ -33,7 +33,7 @@ from .cpu_latency import hold_cpu_latency, release_cpu_latency
 from .inputs import TAKE_PER_PASS, DirectInputs, DirectSubscription, input_path
 from .rclpy_private import RCLError
 from .libc import follow_launcher, normal_scheduling, set_fifo_priority, set_other_threads_fifo
-from .outbox import Outbox
+from .outbox import Outbox, publish_retrying
 from .params import declare_params
 from .stop import StopRequest, stop_signals
 from .transports import loopback_by_default
@@ -178,20 +178,14 @@ class PiezoNode(Node):
                 return True
             self.finish(1, self.outbox.failure)
             return False
-        start = time.monotonic()
-        while True:
-            try:
-                pub.publish(msg)
-                self._published[pub] = self._published.get(pub, 0) + 1
-                return True
-            except RCLError as exc:
-                waited = time.monotonic() - start
-                if self.stop_signal is not None or waited > give_up_s:
-                    self.finish(1, f"{pub.topic_name}: cannot publish for {waited:.1f} s ({exc}); giving up")
-                    return False
-                self.get_logger().warning(f"{pub.topic_name}: publishing blocked ({exc}): a reliable subscriber "
-                                          f"stopped acknowledging (a killed recorder?); retrying",
-                                          throttle_duration_sec=1.0)
+        failure = publish_retrying(lambda: pub.publish(msg), pub.topic_name, give_up_s,
+                                   lambda: self.stop_signal is not None,
+                                   lambda text: self.get_logger().warning(text, throttle_duration_sec=1.0))
+        if failure is not None:
+            self.finish(1, failure)
+            return False
+        self._published[pub] = self._published.get(pub, 0) + 1
+        return True
 
     def on_stop_requested(self, executor: Any) -> None:
         """Called once when SIGINT or SIGTERM asks the node to stop; the recorder drains here."""
